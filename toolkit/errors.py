@@ -1,0 +1,54 @@
+"""The toolkit's one error hierarchy.
+
+Library code raises these; only the CLI turns them into messages and exit
+codes. Each class builds its own message from the facts it is given.
+"""
+
+from __future__ import annotations
+
+
+class NametkError(Exception):
+    """Base of every error the toolkit raises on purpose."""
+
+
+class CatalogError(NametkError):
+    """The object catalog is malformed or an object id is unknown."""
+
+
+class UnknownObjectError(CatalogError):
+    def __init__(self, object_id: str, known: list[str]) -> None:
+        hint = ", ".join(sorted(known)[:8])
+        super().__init__(f"unknown object id {object_id!r} (known ids include: {hint}, ...)")
+        self.object_id = object_id
+
+
+class SceneError(NametkError):
+    """A scene cannot be sampled, placed, settled or rebuilt."""
+
+
+class RenderError(NametkError):
+    """Headless rendering is unavailable or failed."""
+
+
+class RobotError(NametkError):
+    """A robot skill could not be planned or executed (IK failure, empty box...)."""
+
+
+class LanguageError(NametkError):
+    """Instruction generation failed (unknown template placeholder, empty scene...)."""
+
+
+class DatasetError(NametkError):
+    """A dataset directory is missing, corrupt or inconsistent."""
+
+
+class ModelError(NametkError):
+    """Bad model input, or a checkpoint that cannot be loaded."""
+
+
+class MatcherError(NametkError):
+    """Bad matcher input (empty crop, unknown name) or a broken memory store."""
+
+
+class ConfigError(NametkError):
+    """A configuration or pipeline file is invalid."""

@@ -1,0 +1,199 @@
+"""Headless rendering of a world's four views: RGB, metric depth, instance masks, boxes.
+
+The GL backend is EGL, falling back to OSMesa (see gl.py). Depth is metres
+along the camera axis with 0 where nothing was hit. Boxes are pixel `xyxy` of the visible part of each object, with the fraction of
+the object that is visible (visible pixels over the pixels it covers when
+rendered alone, measured at a quarter of the resolution).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+
+from toolkit.errors import RenderError
+from toolkit.sim.cameras import VIEW_NAMES, Intrinsics, world_from_camera
+from toolkit.sim.gl import select_gl_backend
+from toolkit.sim.world import World
+
+# Depth beyond this is the background (MuJoCo returns zfar * extent there).
+MAX_DEPTH_M = 10.0
+AMODAL_SCALE = 0.25
+_HIDDEN_GROUP = 5
+
+
+@dataclass(frozen=True)
+class ObjectBox:
+    """The visible extent of one object in one view."""
+
+    index: int
+    catalog_id: str
+    box_xyxy: tuple[float, float, float, float]
+    visible_px: int
+    visible_fraction: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {"index": self.index, "catalog_id": self.catalog_id, "box_xyxy": list(self.box_xyxy),
+                "visible_px": self.visible_px, "visible_fraction": self.visible_fraction}
+
+
+@dataclass(frozen=True)
+class ViewFrame:
+    """One camera's observation of the scene.
+
+    rgb (H, W, 3) uint8; depth_m (H, W) float32 metres, 0 = no reading;
+    instance_mask (H, W) uint8: object k is k + 1, robot 255, else 0;
+    world_from_camera 4x4 in the OpenCV convention (x right, y down, z forward).
+    """
+
+    view: str
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    instance_mask: np.ndarray
+    boxes: tuple[ObjectBox, ...]
+    intrinsics: Intrinsics
+    world_from_camera: np.ndarray
+
+    def box_of(self, index: int) -> ObjectBox | None:
+        return next((b for b in self.boxes if b.index == index), None)
+
+
+def boxes_from_mask(mask: np.ndarray, labels: Sequence[int]) -> dict[int, tuple[tuple[float, ...], int]]:
+    """Pixel-edge xyxy and pixel count of each label present in a mask."""
+    out: dict[int, tuple[tuple[float, ...], int]] = {}
+    for label in labels:
+        ys, xs = np.nonzero(mask == label)
+        if xs.size:
+            out[label] = ((float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)),
+                          int(xs.size))
+    return out
+
+
+class SceneRenderer:
+    """Renders views of one world; a context manager that owns its GL contexts."""
+
+    def __init__(self, world: World, *, width: int = 640, height: int = 480,
+                 amodal: bool = True) -> None:
+        select_gl_backend(strict=True)
+        import mujoco
+
+        self._mujoco = mujoco
+        self.world, self.width, self.height = world, width, height
+        try:
+            self._renderer = mujoco.Renderer(world.model, height, width)
+            self._small = (
+                mujoco.Renderer(world.model, max(1, round(height * AMODAL_SCALE)),
+                                max(1, round(width * AMODAL_SCALE)))
+                if amodal else None
+            )
+        except Exception as exc:  # mujoco raises plain RuntimeError/ValueError here
+            raise RenderError(f"cannot create a {width}x{height} renderer "
+                              f"(MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}") from exc
+        self._labels = world.body_label_table()[world.model.geom_bodyid]
+        self._closed = False
+
+    def __enter__(self) -> SceneRenderer:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._renderer.close()
+        if self._small is not None:
+            self._small.close()
+
+    def render_views(self, views: Sequence[str] = VIEW_NAMES) -> list[ViewFrame]:
+        return [self.render_view(v) for v in views]
+
+    def render_rgb(self, view: str) -> np.ndarray:
+        """Only the RGB image (the benchmarked hot path of data generation)."""
+        r = self._renderer
+        r.update_scene(self.world.data, camera=view)
+        return r.render().copy()
+
+    def render_view(self, view: str) -> ViewFrame:
+        if view not in {c.name for c in self.world.cameras}:
+            raise RenderError(f"unknown view {view!r}; this world has "
+                              f"{', '.join(c.name for c in self.world.cameras)}")
+        r = self._renderer
+        r.update_scene(self.world.data, camera=view)
+        rgb = r.render().copy()
+        r.enable_depth_rendering()
+        depth = r.render().astype(np.float32)
+        r.disable_depth_rendering()
+        depth[depth > MAX_DEPTH_M] = 0.0
+        mask = self._segment(r, view)
+        return ViewFrame(view=view, rgb=rgb, depth_m=depth, instance_mask=mask,
+                         boxes=self._boxes(mask, view), intrinsics=self.intrinsics(view),
+                         world_from_camera=self.world_from_camera(view))
+
+    def intrinsics(self, view: str) -> Intrinsics:
+        fovy = float(self.world.model.cam(view).fovy[0])
+        return Intrinsics.from_fovy(self.width, self.height, fovy)
+
+    def world_from_camera(self, view: str) -> np.ndarray:
+        data = self.world.data
+        cam = self.world.model.cam(view).id
+        return world_from_camera(data.cam_xpos[cam].copy(), data.cam_xmat[cam].reshape(3, 3).copy())
+
+    def _segment(self, renderer: object, view: str) -> np.ndarray:
+        r = renderer
+        r.enable_segmentation_rendering()  # type: ignore[attr-defined]
+        r.update_scene(self.world.data, camera=view)  # type: ignore[attr-defined]
+        seg = r.render()  # type: ignore[attr-defined]
+        r.disable_segmentation_rendering()  # type: ignore[attr-defined]
+        geom_ids, obj_types = seg[..., 0], seg[..., 1]
+        is_geom = (obj_types == int(self._mujoco.mjtObj.mjOBJ_GEOM)) & (geom_ids >= 0)
+        mask = np.zeros(geom_ids.shape, dtype=np.uint8)
+        mask[is_geom] = self._labels[geom_ids[is_geom]]
+        return mask
+
+    def _boxes(self, mask: np.ndarray, view: str) -> tuple[ObjectBox, ...]:
+        found = boxes_from_mask(mask, [i.label for i in self.world.instances])
+        alone = self._amodal_pixels(view, [i.index for i in self.world.instances if i.label in found])
+        boxes = []
+        for inst in self.world.instances:
+            if inst.label not in found:
+                continue
+            box, px = found[inst.label]
+            fraction = 1.0
+            if inst.index in alone and alone[inst.index] > 0:
+                fraction = min(1.0, px * AMODAL_SCALE**2 / alone[inst.index])
+            boxes.append(ObjectBox(index=inst.index, catalog_id=inst.catalog_id,
+                                   box_xyxy=(box[0], box[1], box[2], box[3]), visible_px=px,
+                                   visible_fraction=round(fraction, 4)))
+        return tuple(boxes)
+
+    def _amodal_pixels(self, view: str, indices: Sequence[int]) -> dict[int, int]:
+        """Pixels each object covers when the others are hidden (at AMODAL_SCALE)."""
+        if self._small is None or not indices:
+            return {}
+        model = self.world.model
+        saved = model.geom_group.copy()
+        option = self._mujoco.MjvOption()
+        option.geomgroup[_HIDDEN_GROUP] = 0
+        geom_label = self._labels
+        out: dict[int, int] = {}
+        try:
+            for index in indices:
+                label = index + 1
+                model.geom_group[:] = np.where(geom_label == label, saved, _HIDDEN_GROUP)
+                self._small.enable_segmentation_rendering()
+                self._small.update_scene(self.world.data, camera=view, scene_option=option)
+                seg = self._small.render()
+                self._small.disable_segmentation_rendering()
+                ids = seg[..., 0]
+                valid = ids >= 0
+                out[index] = int(np.count_nonzero(geom_label[ids[valid]] == label))
+        finally:
+            model.geom_group[:] = saved
+        return out
