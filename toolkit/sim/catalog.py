@@ -236,6 +236,9 @@ def compose_expressions(obj: CatalogObject) -> tuple[Expression, ...]:
     found.append(Expression(f"the {obj.material} {obj.category}", (("material", obj.material), *cat)))
     found.append(Expression(f"the {obj.material} {obj.kind}", (("material", obj.material), *kind)))
     found.append(Expression(f"the {main} one", (("color", main),)))
+    found.append(
+        Expression(f"the {obj.size} {main} {obj.category}", (("size", obj.size), ("color", main), *cat))
+    )
     if len(colors) > 1:
         pair = (("color", colors[0]), ("color", colors[1]))
         found.append(Expression(f"the {colors[0]} and {colors[1]} {obj.category}", (*pair, *cat)))

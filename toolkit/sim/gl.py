@@ -13,8 +13,7 @@ import os
 from toolkit.errors import RenderError
 
 _INSTALL_HINT = (
-    "install libegl1 libgl1 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa), e.g. by running "
-    "`bash .ci/setup`"
+    "install libegl1 libgl1 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa), e.g. by running `bash .ci/setup`"
 )
 
 

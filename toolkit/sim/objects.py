@@ -23,7 +23,7 @@ G = mujoco.mjtGeom
 # Objects are hollow-ish household things, not solid water: a lower density
 # keeps them light enough for a robust grasp.
 OBJECT_DENSITY = 350.0
-OBJECT_FRICTION = (1.0, 0.01, 0.0005)
+OBJECT_FRICTION = (1.0, 0.01, 0.002)
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ class _Builder:
         if collide:
             g.density = OBJECT_DENSITY
             g.friction = list(OBJECT_FRICTION)
-            g.condim = 4
+            g.condim = 6  # with rolling friction, so round things come to rest
         else:
             g.contype = 0
             g.conaffinity = 0
@@ -157,8 +157,7 @@ def _dispenser(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(G.mjGEOM_CYLINDER, (0.3 * r, 0.06 * h), (0, 0, body_h + 0.06 * h), p["pump"])
     b.geom(G.mjGEOM_BOX, (0.9 * r, 0.3 * r, 0.04 * h), (0.4 * r, 0, 0.94 * h), p["pump"])
     if p.get("trigger"):
-        b.geom(G.mjGEOM_BOX, (0.12 * r, 0.25 * r, 0.08 * h), (0.9 * r, 0, 0.84 * h), p["pump"],
-               collide=False)
+        b.geom(G.mjGEOM_BOX, (0.12 * r, 0.25 * r, 0.08 * h), (0.9 * r, 0, 0.84 * h), p["pump"], collide=False)
     return Footprint(1.3 * r, h)
 
 
@@ -202,13 +201,20 @@ def _box(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     material = b.pattern("box", p["body"], p["label"]) if p.get("pattern") else ""
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, sz / 2), (0, 0, sz / 2), p["body"], material=material)
     if "label" in p and not p.get("ribbon"):
-        b.geom(G.mjGEOM_BOX, (sx / 2 + 0.001, sy / 2 + 0.001, 0.15 * sz), (0, 0, 0.5 * sz),
-               p["label"], collide=False)
+        b.geom(
+            G.mjGEOM_BOX,
+            (sx / 2 + 0.001, sy / 2 + 0.001, 0.15 * sz),
+            (0, 0, 0.5 * sz),
+            p["label"],
+            collide=False,
+        )
     if p.get("ribbon"):
-        b.geom(G.mjGEOM_BOX, (sx / 2 + 0.001, 0.006, sz / 2 + 0.001), (0, 0, sz / 2), p["label"],
-               collide=False)
-        b.geom(G.mjGEOM_BOX, (0.006, sy / 2 + 0.001, sz / 2 + 0.001), (0, 0, sz / 2), p["label"],
-               collide=False)
+        b.geom(
+            G.mjGEOM_BOX, (sx / 2 + 0.001, 0.006, sz / 2 + 0.001), (0, 0, sz / 2), p["label"], collide=False
+        )
+        b.geom(
+            G.mjGEOM_BOX, (0.006, sy / 2 + 0.001, sz / 2 + 0.001), (0, 0, sz / 2), p["label"], collide=False
+        )
     return Footprint(math.hypot(sx, sy) / 2, sz)
 
 
@@ -217,12 +223,18 @@ def _book(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     # One invisible box collides; covers and inset pages only show (no coplanar faces).
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, sz / 2), (0, 0, sz / 2), p["pages"], alpha=0.0)
     cover = 0.12 * sz
-    b.geom(G.mjGEOM_BOX, (sx / 2 - 0.003, sy / 2 - 0.003, sz / 2 - cover), (0.002, 0, sz / 2), p["pages"],
-           collide=False)
+    b.geom(
+        G.mjGEOM_BOX,
+        (sx / 2 - 0.003, sy / 2 - 0.003, sz / 2 - cover),
+        (0.002, 0, sz / 2),
+        p["pages"],
+        collide=False,
+    )
     for z in (cover / 2, sz - cover / 2):
         b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, cover / 2), (0, 0, z), p["body"], collide=False)
-    b.geom(G.mjGEOM_BOX, (0.003, sy / 2, sz / 2 - cover), (-sx / 2 + 0.003, 0, sz / 2), p["body"],
-           collide=False)
+    b.geom(
+        G.mjGEOM_BOX, (0.003, sy / 2, sz / 2 - cover), (-sx / 2 + 0.003, 0, sz / 2), p["body"], collide=False
+    )
     return Footprint(math.hypot(sx, sy) / 2, sz)
 
 
@@ -231,8 +243,7 @@ def _fruit(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     squash, elongate = float(p.get("squash", 1.0)), float(p.get("elongate", 1.0))
     b.geom(G.mjGEOM_ELLIPSOID, (r * elongate, r, r * squash), (0, 0, r * squash), p["body"])
     if "stem" in p:
-        b.geom(G.mjGEOM_CAPSULE, (0.003, 0.006), (0, 0, 2 * r * squash + 0.004), p["stem"],
-               collide=False)
+        b.geom(G.mjGEOM_CAPSULE, (0.003, 0.006), (0, 0, 2 * r * squash + 0.004), p["stem"], collide=False)
     return Footprint(r * elongate, 2 * r * squash)
 
 
@@ -246,8 +257,13 @@ def _banana(b: _Builder, p: Mapping[str, Any]) -> Footprint:
         z = r + seg / 2 * math.sin(tilt)
         quat = _axis_quat("x", math.pi / 2 - side * tilt)
         b.geom(G.mjGEOM_CAPSULE, (0.9 * r, seg / 2), (0, y, z), p["body"], quat=quat)
-        b.geom(G.mjGEOM_SPHERE, (0.5 * r,), (0, side * length * 0.5, z + seg / 2 * math.sin(tilt)),
-               p["tip"], collide=False)
+        b.geom(
+            G.mjGEOM_SPHERE,
+            (0.5 * r,),
+            (0, side * length * 0.5, z + seg / 2 * math.sin(tilt)),
+            p["tip"],
+            collide=False,
+        )
     return Footprint(length / 2, 2 * r + seg * math.sin(tilt))
 
 
@@ -256,46 +272,84 @@ def _animal(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     flat = 0.7 if p.get("flat") else 1.0
     body_z = 0.02 * s * flat
     b.geom(G.mjGEOM_ELLIPSOID, (0.03 * s, 0.021 * s, 0.02 * s * flat), (0, 0, body_z), p["body"])
+    # Flat feet: an ellipsoid alone would rock and roll on the table.
+    b.geom(G.mjGEOM_BOX, (0.022 * s, 0.014 * s, 0.003), (0, 0, 0.003), p["body"])
     head = (0.027 * s, 0, 0.042 * s * flat)
     b.geom(G.mjGEOM_SPHERE, (0.016 * s,), head, p["head"])
-    b.geom(G.mjGEOM_ELLIPSOID, (0.02 * s, 0.014 * s, 0.008 * s), (0.004 * s, 0, 0.008 * s),
-           p["accent"], collide=False)
+    b.geom(
+        G.mjGEOM_ELLIPSOID,
+        (0.02 * s, 0.014 * s, 0.008 * s),
+        (0.004 * s, 0, 0.008 * s),
+        p["accent"],
+        collide=False,
+    )
     hx, _, hz = head
     ears = p.get("ears", "")
     for side in (-1, 1):
         y = side * 0.009 * s
         if ears == "pointed":
-            b.geom(G.mjGEOM_BOX, (0.004 * s, 0.004 * s, 0.007 * s), (hx - 0.002, y, hz + 0.016 * s),
-                   p["head"], collide=False, quat=_axis_quat("x", side * 0.3))
+            b.geom(
+                G.mjGEOM_BOX,
+                (0.004 * s, 0.004 * s, 0.007 * s),
+                (hx - 0.002, y, hz + 0.016 * s),
+                p["head"],
+                collide=False,
+                quat=_axis_quat("x", side * 0.3),
+            )
         elif ears == "round":
-            b.geom(G.mjGEOM_SPHERE, (0.006 * s,), (hx - 0.002, y * 1.3, hz + 0.014 * s), p["head"],
-                   collide=False)
+            b.geom(
+                G.mjGEOM_SPHERE, (0.006 * s,), (hx - 0.002, y * 1.3, hz + 0.014 * s), p["head"], collide=False
+            )
         elif ears == "long":
-            b.geom(G.mjGEOM_CAPSULE, (0.004 * s, 0.012 * s), (hx - 0.004, y, hz + 0.026 * s),
-                   p["head"], collide=False)
+            b.geom(
+                G.mjGEOM_CAPSULE,
+                (0.004 * s, 0.012 * s),
+                (hx - 0.004, y, hz + 0.026 * s),
+                p["head"],
+                collide=False,
+            )
         elif ears == "eyes":
-            b.geom(G.mjGEOM_SPHERE, (0.006 * s,), (hx + 0.004, y, hz + 0.012 * s), p["accent"],
-                   collide=False)
+            b.geom(G.mjGEOM_SPHERE, (0.006 * s,), (hx + 0.004, y, hz + 0.012 * s), p["accent"], collide=False)
     if ears == "beak":
-        b.geom(G.mjGEOM_ELLIPSOID, (0.01 * s, 0.006 * s, 0.003 * s), (hx + 0.018 * s, 0, hz),
-               p["accent"], collide=False)
+        b.geom(
+            G.mjGEOM_ELLIPSOID,
+            (0.01 * s, 0.006 * s, 0.003 * s),
+            (hx + 0.018 * s, 0, hz),
+            p["accent"],
+            collide=False,
+        )
     if ears == "snout":
-        b.geom(G.mjGEOM_CYLINDER, (0.006 * s, 0.004 * s), (hx + 0.017 * s, 0, hz), p["body"],
-               collide=False, quat=ROT_Y90)
+        b.geom(
+            G.mjGEOM_CYLINDER,
+            (0.006 * s, 0.004 * s),
+            (hx + 0.017 * s, 0, hz),
+            p["body"],
+            collide=False,
+            quat=ROT_Y90,
+        )
     if p.get("tail"):
-        b.geom(G.mjGEOM_CAPSULE, (0.004 * s, 0.008 * s), (-0.032 * s, 0, 0.03 * s), p["body"],
-               collide=False, quat=_axis_quat("y", -0.6))
+        b.geom(
+            G.mjGEOM_CAPSULE,
+            (0.004 * s, 0.008 * s),
+            (-0.032 * s, 0, 0.03 * s),
+            p["body"],
+            collide=False,
+            quat=_axis_quat("y", -0.6),
+        )
     return Footprint(0.045 * s, 0.06 * s * flat)
 
 
 def _elephant(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(G.mjGEOM_ELLIPSOID, (0.042, 0.03, 0.034), (0, 0, 0.034), p["body"])
+    b.geom(G.mjGEOM_BOX, (0.03, 0.02, 0.003), (0, 0, 0.003), p["body"])
     b.geom(G.mjGEOM_SPHERE, (0.024,), (0.036, 0, 0.058), p["body"])
-    b.geom(G.mjGEOM_CAPSULE, (0.007, 0.022), (0.07, 0, 0.07), p["body"], quat=_axis_quat("y", 0.9),
-           collide=False)
+    b.geom(
+        G.mjGEOM_CAPSULE, (0.007, 0.022), (0.07, 0, 0.07), p["body"], quat=_axis_quat("y", 0.9), collide=False
+    )
     for side in (-1, 1):
-        b.geom(G.mjGEOM_ELLIPSOID, (0.004, 0.016, 0.018), (0.03, side * 0.026, 0.062), p["accent"],
-               collide=False)
+        b.geom(
+            G.mjGEOM_ELLIPSOID, (0.004, 0.016, 0.018), (0.03, side * 0.026, 0.062), p["accent"], collide=False
+        )
     b.geom(G.mjGEOM_BOX, (0.018, 0.004, 0.012), (-0.025, 0, 0.075), p["accent"], collide=False)
     return Footprint(0.06, 0.09)
 
@@ -303,16 +357,16 @@ def _elephant(b: _Builder, p: Mapping[str, Any]) -> Footprint:
 def _toothbrush(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     length = float(p["length"])
     b.geom(G.mjGEOM_BOX, (0.008, length / 2, 0.006), (0, 0, 0.006), p["body"])
-    b.geom(G.mjGEOM_BOX, (0.006, 0.012, 0.005), (0, length / 2 - 0.014, 0.017), p["bristles"],
-           collide=False)
+    b.geom(G.mjGEOM_BOX, (0.006, 0.012, 0.005), (0, length / 2 - 0.014, 0.017), p["bristles"], collide=False)
     return Footprint(length / 2, 0.022)
 
 
 def _pen(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     length, r = float(p["length"]), float(p["radius"])
     b.geom(G.mjGEOM_CAPSULE, (r, length / 2 - r), (0, 0, r), p["body"], quat=ROT_X90)
-    b.geom(G.mjGEOM_CYLINDER, (r * 1.1, 0.02), (0, length / 2 - 0.02, r), p["cap"], quat=ROT_X90,
-           collide=False)
+    b.geom(
+        G.mjGEOM_CYLINDER, (r * 1.1, 0.02), (0, length / 2 - 0.02, r), p["cap"], quat=ROT_X90, collide=False
+    )
     return Footprint(length / 2, 2 * r)
 
 
@@ -342,10 +396,12 @@ def _walls(b: _Builder, sx: float, sy: float, sz: float, color: str, material: s
     t = 0.006
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, t / 2), (0, 0, t / 2), color, material=material)
     for sign in (-1, 1):
-        b.geom(G.mjGEOM_BOX, (t / 2, sy / 2, sz / 2), (sign * (sx - t) / 2, 0, sz / 2), color,
-               material=material)
-        b.geom(G.mjGEOM_BOX, (sx / 2, t / 2, sz / 2), (0, sign * (sy - t) / 2, sz / 2), color,
-               material=material)
+        b.geom(
+            G.mjGEOM_BOX, (t / 2, sy / 2, sz / 2), (sign * (sx - t) / 2, 0, sz / 2), color, material=material
+        )
+        b.geom(
+            G.mjGEOM_BOX, (sx / 2, t / 2, sz / 2), (0, sign * (sy - t) / 2, sz / 2), color, material=material
+        )
 
 
 def _tray(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -375,9 +431,14 @@ def _bowl(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     for k in range(segments):
         a = 2 * math.pi * k / segments
         rr = 0.78 * r
-        b.geom(G.mjGEOM_BOX, (t / 2, math.pi * rr / segments, h / 2),
-               (rr * math.cos(a), rr * math.sin(a), h / 2), p["body"], alpha=0.0,
-               quat=_axis_quat("z", a))
+        b.geom(
+            G.mjGEOM_BOX,
+            (t / 2, math.pi * rr / segments, h / 2),
+            (rr * math.cos(a), rr * math.sin(a), h / 2),
+            p["body"],
+            alpha=0.0,
+            quat=_axis_quat("z", a),
+        )
     return Footprint(r, h)
 
 

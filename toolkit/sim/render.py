@@ -1,8 +1,8 @@
 """Headless rendering of a world's four views: RGB, metric depth, instance masks, boxes.
 
 The GL backend is EGL, falling back to OSMesa (see gl.py). Depth is metres
-along the camera axis with 0 where nothing was hit. Boxes are pixel `xyxy` of the visible part of each object, with the fraction of
-the object that is visible (visible pixels over the pixels it covers when
+along the camera axis with 0 where nothing was hit. Boxes are pixel `xyxy`
+of the visible part of each object, with the fraction of the object that is visible (visible pixels over the pixels it covers when
 rendered alone, measured at a quarter of the resolution).
 """
 
@@ -37,8 +37,13 @@ class ObjectBox:
     visible_fraction: float
 
     def to_dict(self) -> dict[str, object]:
-        return {"index": self.index, "catalog_id": self.catalog_id, "box_xyxy": list(self.box_xyxy),
-                "visible_px": self.visible_px, "visible_fraction": self.visible_fraction}
+        return {
+            "index": self.index,
+            "catalog_id": self.catalog_id,
+            "box_xyxy": list(self.box_xyxy),
+            "visible_px": self.visible_px,
+            "visible_fraction": self.visible_fraction,
+        }
 
 
 @dataclass(frozen=True)
@@ -68,16 +73,17 @@ def boxes_from_mask(mask: np.ndarray, labels: Sequence[int]) -> dict[int, tuple[
     for label in labels:
         ys, xs = np.nonzero(mask == label)
         if xs.size:
-            out[label] = ((float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)),
-                          int(xs.size))
+            out[label] = (
+                (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1)),
+                int(xs.size),
+            )
     return out
 
 
 class SceneRenderer:
     """Renders views of one world; a context manager that owns its GL contexts."""
 
-    def __init__(self, world: World, *, width: int = 640, height: int = 480,
-                 amodal: bool = True) -> None:
+    def __init__(self, world: World, *, width: int = 640, height: int = 480, amodal: bool = True) -> None:
         select_gl_backend(strict=True)
         import mujoco
 
@@ -86,21 +92,25 @@ class SceneRenderer:
         try:
             self._renderer = mujoco.Renderer(world.model, height, width)
             self._small = (
-                mujoco.Renderer(world.model, max(1, round(height * AMODAL_SCALE)),
-                                max(1, round(width * AMODAL_SCALE)))
-                if amodal else None
+                mujoco.Renderer(
+                    world.model, max(1, round(height * AMODAL_SCALE)), max(1, round(width * AMODAL_SCALE))
+                )
+                if amodal
+                else None
             )
         except Exception as exc:  # mujoco raises plain RuntimeError/ValueError here
-            raise RenderError(f"cannot create a {width}x{height} renderer "
-                              f"(MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}") from exc
+            raise RenderError(
+                f"cannot create a {width}x{height} renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}"
+            ) from exc
         self._labels = world.body_label_table()[world.model.geom_bodyid]
         self._closed = False
 
     def __enter__(self) -> SceneRenderer:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     def close(self) -> None:
@@ -122,8 +132,9 @@ class SceneRenderer:
 
     def render_view(self, view: str) -> ViewFrame:
         if view not in {c.name for c in self.world.cameras}:
-            raise RenderError(f"unknown view {view!r}; this world has "
-                              f"{', '.join(c.name for c in self.world.cameras)}")
+            raise RenderError(
+                f"unknown view {view!r}; this world has {', '.join(c.name for c in self.world.cameras)}"
+            )
         r = self._renderer
         r.update_scene(self.world.data, camera=view)
         rgb = r.render().copy()
@@ -132,9 +143,15 @@ class SceneRenderer:
         r.disable_depth_rendering()
         depth[depth > MAX_DEPTH_M] = 0.0
         mask = self._segment(r, view)
-        return ViewFrame(view=view, rgb=rgb, depth_m=depth, instance_mask=mask,
-                         boxes=self._boxes(mask, view), intrinsics=self.intrinsics(view),
-                         world_from_camera=self.world_from_camera(view))
+        return ViewFrame(
+            view=view,
+            rgb=rgb,
+            depth_m=depth,
+            instance_mask=mask,
+            boxes=self._boxes(mask, view),
+            intrinsics=self.intrinsics(view),
+            world_from_camera=self.world_from_camera(view),
+        )
 
     def intrinsics(self, view: str) -> Intrinsics:
         fovy = float(self.world.model.cam(view).fovy[0])
@@ -168,9 +185,15 @@ class SceneRenderer:
             fraction = 1.0
             if inst.index in alone and alone[inst.index] > 0:
                 fraction = min(1.0, px * AMODAL_SCALE**2 / alone[inst.index])
-            boxes.append(ObjectBox(index=inst.index, catalog_id=inst.catalog_id,
-                                   box_xyxy=(box[0], box[1], box[2], box[3]), visible_px=px,
-                                   visible_fraction=round(fraction, 4)))
+            boxes.append(
+                ObjectBox(
+                    index=inst.index,
+                    catalog_id=inst.catalog_id,
+                    box_xyxy=(box[0], box[1], box[2], box[3]),
+                    visible_px=px,
+                    visible_fraction=round(fraction, 4),
+                )
+            )
         return tuple(boxes)
 
     def _amodal_pixels(self, view: str, indices: Sequence[int]) -> dict[int, int]:

@@ -72,12 +72,20 @@ class SceneSpec:
     def from_dict(cls, raw: dict[str, Any]) -> SceneSpec:
         try:
             if raw["version"] != SPEC_VERSION:
-                raise SceneError(f"scene spec version {raw['version']} is not supported (want {SPEC_VERSION})")
+                raise SceneError(
+                    f"scene spec version {raw['version']} is not supported (want {SPEC_VERSION})"
+                )
             objects = tuple(
-                PlacedObject(o["catalog_id"], _triple(o["pos_m"]), _quad(o["quat_wxyz"])) for o in raw["objects"]
+                PlacedObject(o["catalog_id"], _triple(o["pos_m"]), _quad(o["quat_wxyz"]))
+                for o in raw["objects"]
             )
-            return cls(seed=int(raw["seed"]), objects=objects, state=tuple(float(v) for v in raw["state"]), with_robot=bool(raw["with_robot"]),
-                       scene_id=str(raw.get("scene_id", "")))
+            return cls(
+                seed=int(raw["seed"]),
+                objects=objects,
+                state=tuple(float(v) for v in raw["state"]),
+                with_robot=bool(raw["with_robot"]),
+                scene_id=str(raw.get("scene_id", "")),
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise SceneError(f"malformed scene spec: {exc!r}") from exc
 
@@ -182,7 +190,10 @@ def _place(rng: np.random.Generator, catalog: Catalog, ids: Sequence[str]) -> li
         r = radii[k]
         for _ in range(200):
             x, y = rng.uniform(x0 + r * 0.5, x1 - r * 0.5), rng.uniform(y0 + r * 0.5, y1 - r * 0.5)
-            if all(math.hypot(x - cx, y - cy) > r + radii[j] + PLACEMENT_MARGIN_M for j, (cx, cy) in centers.items()):
+            if all(
+                math.hypot(x - cx, y - cy) > r + radii[j] + PLACEMENT_MARGIN_M
+                for j, (cx, cy) in centers.items()
+            ):
                 centers[k] = (x, y)
                 break
         else:
@@ -191,8 +202,11 @@ def _place(rng: np.random.Generator, catalog: Catalog, ids: Sequence[str]) -> li
     for k, object_id in enumerate(ids):
         yaw = rng.uniform(-math.pi, math.pi)
         x, y = centers[k]
-        placed.append(PlacedObject(object_id, (x, y, TABLE_TOP_Z + 0.002),
-                                   (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))))
+        placed.append(
+            PlacedObject(
+                object_id, (x, y, TABLE_TOP_Z + 0.002), (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+            )
+        )
     return placed
 
 
@@ -203,7 +217,11 @@ def settle(world: World, *, max_s: float = SETTLE_MAX_S) -> bool:
     bodies = [i.body_id for i in world.instances]
     for step in range(steps):
         mujoco.mj_step(model, data)
-        if step % 25 == 24 and _max_speed(world, bodies) < SETTLE_SPEED_M_S and step * model.opt.timestep > 0.2:
+        if (
+            step % 25 == 24
+            and _max_speed(world, bodies) < SETTLE_SPEED_M_S
+            and step * model.opt.timestep > 0.2
+        ):
             return True
     return _max_speed(world, bodies) < SETTLE_SPEED_M_S
 
@@ -233,4 +251,10 @@ def _spec_of(world: World, seed: int, with_robot: bool, scene_id: str) -> SceneS
     for inst in world.instances:
         pos, quat = world.object_pose(inst.index)
         objects.append(PlacedObject(inst.catalog_id, _triple(pos.tolist()), _quad(quat.tolist())))
-    return SceneSpec(seed=seed, objects=tuple(objects), state=tuple(state.tolist()), with_robot=with_robot, scene_id=scene_id)
+    return SceneSpec(
+        seed=seed,
+        objects=tuple(objects),
+        state=tuple(state.tolist()),
+        with_robot=with_robot,
+        scene_id=scene_id,
+    )

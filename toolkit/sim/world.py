@@ -115,8 +115,14 @@ def build_world(
     footprints = []
     for k, placed in enumerate(objects):
         footprints.append(
-            add_object(spec, catalog[placed.catalog_id], catalog, body_name=f"obj{k}",
-                       pos=placed.pos_m, quat=placed.quat)
+            add_object(
+                spec,
+                catalog[placed.catalog_id],
+                catalog,
+                body_name=f"obj{k}",
+                pos=placed.pos_m,
+                quat=placed.quat,
+            )
         )
     model = spec.compile()
     data = mujoco.MjData(model)

@@ -1,0 +1,67 @@
+"""The nametk CLI: every command has help with an example; user errors exit 1 with a message."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from toolkit.cli import app
+
+runner = CliRunner()
+
+
+def _leaf_commands() -> list[list[str]]:
+    import typer.main
+
+    group = typer.main.get_command(app)
+    found: list[list[str]] = []
+
+    def walk(cmd, path: list[str]) -> None:  # type: ignore[no-untyped-def]
+        subs = getattr(cmd, "commands", None)
+        if subs:
+            for name, sub in subs.items():
+                walk(sub, [*path, name])
+        else:
+            found.append(path)
+
+    walk(group, [])
+    return found
+
+
+@pytest.mark.parametrize("path", _leaf_commands(), ids=" ".join)
+def test_every_command_has_help_with_an_example(path: list[str]) -> None:
+    result = runner.invoke(app, [*path, "--help"])
+    assert result.exit_code == 0, result.output
+    assert "Example:" in result.output and "nametk" in result.output
+
+
+def test_sim_scene_writes_views_and_a_contact_sheet(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["sim", "scene", "--seed", "4", "--objects", "3", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    for view in ("front", "back", "left", "right"):
+        for suffix in ("rgb.png", "depth_mm.png", "depth.npy", "seg.png", "boxes.json"):
+            assert (tmp_path / f"{view}_{suffix}").is_file()
+    assert (tmp_path / "contact_sheet.png").is_file()
+    spec = json.loads((tmp_path / "scene.json").read_text())
+    assert len(spec["objects"]) == 3
+    boxes = json.loads((tmp_path / "front_boxes.json").read_text())
+    assert {"intrinsics", "world_from_camera", "boxes"} <= boxes.keys()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["sim", "scene", "--objects", "-2", "--out", "x"], "--objects must be at least 1"),
+        (["sim", "scene", "--include", "unicorn", "--out", "x"], "unknown object id 'unicorn'"),
+        (["sim", "scene", "--objects", "45", "--out", "x"], "cannot place"),
+        (["sim", "catalog", "--category", "spaceship"], "no catalog object has category"),
+    ],
+)
+def test_bad_input_exits_nonzero_with_a_clear_message(args: list[str], message: str, tmp_path: Path) -> None:
+    result = runner.invoke(app, [a if a != "x" else str(tmp_path / "x") for a in args])
+    assert result.exit_code == 1
+    assert message in result.output
+    assert not (tmp_path / "x").exists(), "nothing is written on bad input"

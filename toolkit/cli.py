@@ -1,0 +1,70 @@
+"""The `nametk` command line: one sub-app per stage, composed here.
+
+Commands are thin: parse, call one library function, render. Library code
+raises the toolkit's typed errors; `_reports_errors` turns them into a
+message on stderr and exit code 1, here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import typer
+
+from toolkit.errors import NametkError
+from toolkit.sim import commands as sim_commands
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _reports_errors(fn: F) -> F:
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except NametkError as exc:
+            typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
+            raise typer.Exit(code=1) from exc
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _command(app: typer.Typer, name: str, fn: Callable[..., Any]) -> None:
+    app.command(name)(_reports_errors(fn))
+
+
+app = typer.Typer(
+    name="nametk",
+    help="Naming objects for vision-and-language manipulation: simulate, record, annotate, evaluate.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+sim_app = typer.Typer(help="The MuJoCo tabletop world: catalog, scenes, robot.", no_args_is_help=True)
+app.add_typer(sim_app, name="sim")
+
+_command(sim_app, "scene", sim_commands.scene)
+_command(sim_app, "catalog", sim_commands.catalog)
+
+
+@app.callback()
+def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress details.")) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(name)s: %(message)s")
+
+
+def _demo(
+    out: str = typer.Option("out/demo", help="Where the demo writes its files."),
+    seed: int = typer.Option(0, help="Scene seed."),
+) -> None:
+    """Run the main job on the small embedded default: a 7-object scene, its 4 views.
+
+    Example: nametk demo --out out/demo
+    """
+    from pathlib import Path
+
+    sim_commands.scene(out=Path(out) / "scene", seed=seed, objects=7, include=None, robot=True)
+
+
+_command(app, "demo", _demo)

@@ -1,0 +1,1 @@
+"""Instructions: templates, referring expressions, names, ambiguity labels."""
