@@ -230,9 +230,10 @@ def compose_expressions(obj: CatalogObject) -> tuple[Expression, ...]:
     for noun, tags in noun_phrases:
         found.append(Expression(f"the {noun}", tags))
         found.append(Expression(f"the {main} {noun}", (("color", main), *tags)))
-        found.append(Expression(f"the {obj.size} {noun}", (("size", obj.size), *tags)))
     cat = (("category", obj.category),)
     kind = (("kind", obj.kind),)
+    # Size is relative to the category ("the small bottle"); "the medium toy" says little.
+    found.append(Expression(f"the {obj.size} {obj.category}", (("size", obj.size), *cat)))
     found.append(Expression(f"the {obj.material} {obj.category}", (("material", obj.material), *cat)))
     found.append(Expression(f"the {obj.material} {obj.kind}", (("material", obj.material), *kind)))
     found.append(Expression(f"the {main} one", (("color", main),)))
