@@ -42,12 +42,12 @@ def test_sim_scene_writes_views_and_a_contact_sheet(tmp_path: Path) -> None:
     result = runner.invoke(app, ["sim", "scene", "--seed", "4", "--objects", "3", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     for view in ("front", "back", "left", "right"):
-        for suffix in ("rgb.png", "depth_mm.png", "depth.npy", "seg.png", "boxes.json"):
-            assert (tmp_path / f"{view}_{suffix}").is_file()
+        for suffix in ("rgb.png", "depth.png", "depth.npy", "mask.png", "json"):
+            assert (tmp_path / f"{view}.{suffix}").is_file()
     assert (tmp_path / "contact_sheet.png").is_file()
     spec = json.loads((tmp_path / "scene.json").read_text())
     assert len(spec["objects"]) == 3
-    boxes = json.loads((tmp_path / "front_boxes.json").read_text())
+    boxes = json.loads((tmp_path / "front.json").read_text())
     assert {"intrinsics", "world_from_camera", "boxes"} <= boxes.keys()
 
 

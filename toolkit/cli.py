@@ -14,7 +14,9 @@ from typing import Any, TypeVar
 
 import typer
 
+from toolkit.dataset import commands as data_commands
 from toolkit.errors import NametkError
+from toolkit.model import commands as model_commands
 from toolkit.sim import commands as sim_commands
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -43,10 +45,20 @@ app = typer.Typer(
     add_completion=False,
 )
 sim_app = typer.Typer(help="The MuJoCo tabletop world: catalog, scenes, robot.", no_args_is_help=True)
+data_app = typer.Typer(
+    help="Datasets: generate training data, build the eval set, import.", no_args_is_help=True
+)
+train_app = typer.Typer(help="Train the models (I-MDETR, the few-shot matcher).", no_args_is_help=True)
 app.add_typer(sim_app, name="sim")
+app.add_typer(data_app, name="data")
+app.add_typer(train_app, name="train")
 
 _command(sim_app, "scene", sim_commands.scene)
 _command(sim_app, "catalog", sim_commands.catalog)
+_command(data_app, "generate", data_commands.generate)
+_command(data_app, "eval-set", data_commands.eval_set)
+_command(data_app, "import", data_commands.import_)
+_command(train_app, "imdetr", model_commands.imdetr)
 
 
 @app.callback()

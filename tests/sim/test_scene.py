@@ -106,3 +106,21 @@ def test_bad_scene_requests_are_clear_errors() -> None:
         sample_scene(0, catalog, n_objects=40, max_attempts=2)
     with pytest.raises(SceneError, match="malformed scene spec"):
         SceneSpec.from_dict({"version": 1, "objects": [{"catalog_id": "apple"}]})
+
+
+def test_visible_fraction_is_one_alone_and_lower_when_hidden() -> None:
+    from toolkit.sim.world import PlacedObject, build_world
+
+    catalog = default_catalog()
+    alone = build_world([PlacedObject("soup_can", (0.1, 0.0, 0.0))], catalog, with_robot=False)
+    # A tall box right in front of the can, as seen from the front camera (+x).
+    hidden = build_world(
+        [PlacedObject("soup_can", (0.1, 0.0, 0.0)), PlacedObject("cracker_box", (0.2, 0.0, 0.0))],
+        catalog,
+        with_robot=False,
+    )
+    with SceneRenderer(alone) as renderer:
+        assert renderer.render_view("front").boxes[0].visible_fraction > 0.9
+    with SceneRenderer(hidden) as renderer:
+        can = renderer.render_view("front").box_of(0)
+    assert can is None or can.visible_fraction < 0.5

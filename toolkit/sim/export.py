@@ -1,15 +1,15 @@
-"""Writing rendered views to disk, and a contact sheet to look at them.
+"""Writing one scene to a directory, and a contact sheet to look at it.
 
-Per view `<view>_rgb.png`, `<view>_depth_mm.png` (uint16 millimetres, 0 = no
-reading), `<view>_depth.npy` (float32 metres), `<view>_seg.png` (uint8
-labels: object k is k + 1, robot 255), `<view>_boxes.json` (boxes,
-intrinsics, world_from_camera); plus `scene.json` (the SceneSpec) and
+The files are those of a dataset scene (toolkit.dataset.scene_files): per
+view `<view>.rgb.png`, `<view>.depth.png` (uint16 millimetres, 0 = no
+reading), `<view>.mask.png` (uint8 labels: object k is k + 1, robot 255),
+`<view>.json` (boxes, intrinsics, world_from_camera), plus `scene.json` (the
+SceneSpec). Added here: `<view>.depth.npy` (float32 metres, exact) and
 `contact_sheet.png`.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,54 +19,18 @@ from toolkit.errors import SceneError
 from toolkit.sim.render import ViewFrame
 from toolkit.sim.scene import SceneSpec
 
-MAX_DEPTH_MM = np.iinfo(np.uint16).max
-
-
-def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
-    """Metric depth to uint16 millimetres (rounded; 0 stays 0 = no reading)."""
-    return np.clip(np.rint(depth_m * 1000.0), 0, MAX_DEPTH_MM).astype(np.uint16)
-
-
-def depth_from_mm(depth_mm: np.ndarray) -> np.ndarray:
-    return depth_mm.astype(np.float32) / 1000.0
-
-
-def view_metadata(frame: ViewFrame) -> dict[str, object]:
-    """The JSON-able part of a view: boxes, intrinsics, extrinsics."""
-    return {
-        "view": frame.view,
-        "intrinsics": frame.intrinsics.to_dict(),
-        "world_from_camera": frame.world_from_camera.tolist(),
-        "boxes": [b.to_dict() for b in frame.boxes],
-    }
-
-
-def write_view(out_dir: Path, frame: ViewFrame, *, with_npy: bool = True) -> None:
-    import cv2
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stem = out_dir / frame.view
-    fast_png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
-    ok = cv2.imwrite(f"{stem}_rgb.png", frame.rgb[:, :, ::-1], fast_png)
-    ok &= cv2.imwrite(f"{stem}_depth_mm.png", depth_to_mm(frame.depth_m), fast_png)
-    ok &= cv2.imwrite(f"{stem}_seg.png", frame.instance_mask, fast_png)
-    if not ok:
-        raise SceneError(f"could not write images under {out_dir}")
-    if with_npy:
-        np.save(f"{stem}_depth.npy", frame.depth_m.astype(np.float32))
-    Path(f"{stem}_boxes.json").write_text(json.dumps(view_metadata(frame), indent=1), encoding="utf-8")
-
 
 def write_scene(out_dir: Path, spec: SceneSpec, frames: Sequence[ViewFrame]) -> list[Path]:
     """Write a scene spec, its views and a contact sheet; returns the files written."""
     import cv2
 
+    from toolkit.dataset import scene_files
+
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "scene.json").write_text(spec.to_json(), encoding="utf-8")
+    scene_files.write_scene(out_dir.parent, out_dir.name, spec, frames)
     for frame in frames:
-        write_view(out_dir, frame)
-    sheet = contact_sheet(frames)
-    cv2.imwrite(str(out_dir / "contact_sheet.png"), sheet[:, :, ::-1])
+        np.save(out_dir / f"{frame.view}.depth.npy", frame.depth_m.astype(np.float32))
+    cv2.imwrite(str(out_dir / "contact_sheet.png"), contact_sheet(frames)[:, :, ::-1])
     return sorted(out_dir.iterdir())
 
 

@@ -2,16 +2,19 @@
 
 The GL backend is EGL, falling back to OSMesa (see gl.py). Depth is metres
 along the camera axis with 0 where nothing was hit. Boxes are pixel `xyxy`
-of the visible part of each object, with the fraction of the object that is visible (visible pixels over the pixels it covers when
-rendered alone, measured at a quarter of the resolution).
+of the visible part of each object, with the fraction of the object that is
+visible (visible pixels over the pixels it covers when rendered alone,
+measured at a quarter of the resolution).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
@@ -89,15 +92,9 @@ class SceneRenderer:
 
         self._mujoco = mujoco
         self.world, self.width, self.height = world, width, height
+        self.amodal = amodal
         try:
             self._renderer = mujoco.Renderer(world.model, height, width)
-            self._small = (
-                mujoco.Renderer(
-                    world.model, max(1, round(height * AMODAL_SCALE)), max(1, round(width * AMODAL_SCALE))
-                )
-                if amodal
-                else None
-            )
         except Exception as exc:  # mujoco raises plain RuntimeError/ValueError here
             raise RenderError(
                 f"cannot create a {width}x{height} renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}"
@@ -118,8 +115,6 @@ class SceneRenderer:
             return
         self._closed = True
         self._renderer.close()
-        if self._small is not None:
-            self._small.close()
 
     def render_views(self, views: Sequence[str] = VIEW_NAMES) -> list[ViewFrame]:
         return [self.render_view(v) for v in views]
@@ -198,7 +193,7 @@ class SceneRenderer:
 
     def _amodal_pixels(self, view: str, indices: Sequence[int]) -> dict[int, int]:
         """Pixels each object covers when the others are hidden (at AMODAL_SCALE)."""
-        if self._small is None or not indices:
+        if not self.amodal or not indices:
             return {}
         model = self.world.model
         saved = model.geom_group.copy()
@@ -206,17 +201,38 @@ class SceneRenderer:
         option.geomgroup[_HIDDEN_GROUP] = 0
         geom_label = self._labels
         out: dict[int, int] = {}
+        r = self._renderer
+        r.enable_segmentation_rendering()
         try:
-            for index in indices:
-                label = index + 1
-                model.geom_group[:] = np.where(geom_label == label, saved, _HIDDEN_GROUP)
-                self._small.enable_segmentation_rendering()
-                self._small.update_scene(self.world.data, camera=view, scene_option=option)
-                seg = self._small.render()
-                self._small.disable_segmentation_rendering()
-                ids = seg[..., 0]
-                valid = ids >= 0
-                out[index] = int(np.count_nonzero(geom_label[ids[valid]] == label))
+            with _small_viewport(r, AMODAL_SCALE):
+                for index in indices:
+                    label = index + 1
+                    model.geom_group[:] = np.where(geom_label == label, saved, _HIDDEN_GROUP)
+                    r.update_scene(self.world.data, camera=view, scene_option=option)
+                    ids = r.render()[..., 0]
+                    out[index] = int(np.count_nonzero(geom_label[ids[ids >= 0]] == label))
         finally:
             model.geom_group[:] = saved
+            r.disable_segmentation_rendering()
         return out
+
+
+@contextmanager
+def _small_viewport(renderer: Any, scale: float) -> Iterator[None]:
+    """Render into the lower-left corner of the renderer's own buffer at `scale`.
+
+    A second, small mujoco.Renderer would cost a GL context and a texture
+    upload per world (~0.25 s, more than the renders themselves), so the
+    amodal pass shrinks the viewport of the one renderer instead. This touches
+    mujoco.Renderer's private `_rect`/`_width`/`_height` (MuJoCo is pinned).
+    """
+    import mujoco
+
+    saved = renderer._rect, renderer._width, renderer._height
+    width, height = max(1, round(saved[1] * scale)), max(1, round(saved[2] * scale))
+    renderer._rect = mujoco.MjrRect(0, 0, width, height)
+    renderer._width, renderer._height = width, height
+    try:
+        yield
+    finally:
+        renderer._rect, renderer._width, renderer._height = saved

@@ -1,0 +1,120 @@
+"""The configuration of a generated dataset: a frozen dataclass, validated when built.
+
+`pipelines/datagen.toml` holds the paper's scale (Appendix A: 10,000 scenes
+of 1-10 objects, 4 views, 25 instructions each). Its top-level keys are the
+fields of `DatagenConfig`; an optional `[generator]` table holds keyword
+arguments of `toolkit.language.generator.GeneratorConfig`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from toolkit.errors import ConfigError
+from toolkit.sim.cameras import VIEW_NAMES
+
+GeneratorOptions = tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class DatagenConfig:
+    """What to generate. Image sizes in pixels; `views` takes the first k of front/back/left/right."""
+
+    scenes: int = 20
+    per_scene: int = 25
+    seed: int = 0
+    views: int = 4
+    min_objects: int = 1
+    max_objects: int = 10
+    width: int = 640
+    height: int = 480
+    scenes_per_shard: int = 50
+    # An object counts as visible in a view when at least this share of it shows.
+    min_visible_fraction: float = 0.3
+    # The visible-fraction pass (extra renders per object); off = every seen object counts as visible.
+    amodal: bool = True
+    generator: GeneratorOptions = ()
+
+    def __post_init__(self) -> None:
+        _positive(
+            self,
+            "scenes",
+            "per_scene",
+            "views",
+            "min_objects",
+            "max_objects",
+            "width",
+            "height",
+            "scenes_per_shard",
+        )
+        if self.views > len(VIEW_NAMES):
+            raise ConfigError(
+                f"views must be at most {len(VIEW_NAMES)} ({', '.join(VIEW_NAMES)}), got {self.views}"
+            )
+        if self.max_objects < self.min_objects:
+            raise ConfigError(f"max_objects ({self.max_objects}) is below min_objects ({self.min_objects})")
+        if not 0.0 <= self.min_visible_fraction <= 1.0:
+            raise ConfigError(f"min_visible_fraction must be in [0, 1], got {self.min_visible_fraction}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be non-negative, got {self.seed}")
+
+    @property
+    def view_names(self) -> tuple[str, ...]:
+        return VIEW_NAMES[: self.views]
+
+    @property
+    def generator_options(self) -> dict[str, Any]:
+        return dict(self.generator)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["generator"] = dict(self.generator)
+        return out
+
+    @classmethod
+    def from_dict(cls, raw: Mapping[str, Any], *, source: str = "config") -> DatagenConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise ConfigError(
+                f"{source}: unknown key(s) {', '.join(unknown)}; known keys: {', '.join(sorted(known))}"
+            )
+        values = dict(raw)
+        generator = values.pop("generator", {})
+        if not isinstance(generator, Mapping):
+            raise ConfigError(f"{source}: [generator] must be a table, got {type(generator).__name__}")
+        for key, value in values.items():
+            expected = type(getattr(cls, key))
+            if expected is float and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
+                raise ConfigError(f"{source}: {key} must be {expected.__name__}, got {value!r}")
+            values[key] = value
+        return cls(**values, generator=tuple(sorted(dict(generator).items())))
+
+    def replace(self, **changes: Any) -> DatagenConfig:
+        """A copy with the given fields changed (None values are ignored: CLI options not given)."""
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+
+def _positive(config: DatagenConfig, *names: str) -> None:
+    for name in names:
+        value = getattr(config, name)
+        if value < 1:
+            raise ConfigError(f"{name} must be at least 1, got {value}")
+
+
+def load_datagen_config(path: Path) -> DatagenConfig:
+    """Read a datagen TOML file; ConfigError names the file and the problem."""
+    try:
+        raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read config {path}: {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path} is not valid TOML: {exc}") from exc
+    return DatagenConfig.from_dict(raw, source=str(path))
