@@ -15,7 +15,7 @@ RESULTS_DIR = Path(__file__).parent / "results"
 
 def machine_info(*packages: str) -> dict[str, Any]:
     """Where and when a benchmark ran, with the versions of the packages it measures."""
-    versions = {}
+    versions: dict[str, str | None] = {}
     for name in ("numpy", "mujoco", "torch", *packages):
         try:
             versions[name] = metadata.version(name)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -20,6 +21,11 @@ from toolkit.model import commands as model_commands
 from toolkit.sim import commands as sim_commands
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+# Spinning OpenMP threads wait for each other on shared cores: a batch-1 predict took
+# 459 ms with the default policy against 63 ms with PASSIVE (see README). Must be set
+# before torch is imported, which commands do lazily.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def _reports_errors(fn: F) -> F:

@@ -110,6 +110,7 @@ class Dataset:
         condition: str | None = None,
         seed: int = 0,
         limit: int | None = None,
+        scenes: Callable[[str], bool] | None = None,
     ) -> Iterator[GroundingSample]:
         """I-MDETR samples, one per instruction, with the paired view's images.
 
@@ -119,18 +120,30 @@ class Dataset:
         intrinsics) -> (N, 4)` makes the proposals; the default (None) uses
         the ground-truth boxes of the objects seen in the view, shuffled with
         `seed`: an oracle meant for tests only, not for training or scoring.
+        `scenes` keeps only the scene ids it accepts (e.g. a train/val split).
         """
         rng = np.random.default_rng(seed)
+        # Proposals depend on the view alone; ~6 instructions share a view, so keep the last few.
+        proposals: OrderedDict[tuple[str, str], np.ndarray] = OrderedDict()
         for k, instruction in enumerate(self.iter_instructions(condition=condition)):
             if limit is not None and k >= limit:
                 return
+            if scenes is not None and not scenes(instruction.scene_id):
+                continue
             frame = self.view_frame(instruction.scene_id, instruction.view)
-            yield grounding_sample(instruction, frame, propose=propose, rng=rng)
+            key = (instruction.scene_id, instruction.view)
+            if propose is not None and key not in proposals:
+                proposals[key] = _proposals_of(frame, propose)
+                if len(proposals) > _FRAME_CACHE:
+                    proposals.popitem(last=False)
+            given = proposals[key] if propose is not None else None
+            yield grounding_sample(instruction, frame, proposals=given, rng=rng)
 
 
 def grounding_sample(
-    instruction: Instruction, frame: ViewFrame, *, propose: ProposeFn | None, rng: np.random.Generator
+    instruction: Instruction, frame: ViewFrame, *, proposals: np.ndarray | None, rng: np.random.Generator
 ) -> GroundingSample:
+    """The I-MDETR sample of one instruction; proposals None = oracle boxes, shuffled (tests only)."""
     phrases = []
     for span in instruction.spans:
         box = None
@@ -140,15 +153,9 @@ def grounding_sample(
         phrases.append(
             TargetPhrase(start=span.start, end=span.end, entity_type=span.entity_type, box_xyxy=box)
         )
-    if propose is None:
+    if proposals is None:
         boxes = np.array([b.box_xyxy for b in frame.boxes], dtype=np.float32).reshape(-1, 4)
         proposals = boxes[rng.permutation(len(boxes))]
-    else:
-        proposals = np.asarray(propose(frame.rgb, frame.depth_m, frame.intrinsics), dtype=np.float32)
-        if proposals.ndim != 2 or proposals.shape[1] != 4:
-            raise DatasetError(
-                f"propose() must return an (N, 4) array of xyxy boxes, got shape {proposals.shape}"
-            )
     return GroundingSample(
         rgb=frame.rgb,
         depth_m=frame.depth_m,
@@ -157,6 +164,15 @@ def grounding_sample(
         phrases=tuple(phrases),
         proposals_xyxy=proposals,
     )
+
+
+def _proposals_of(frame: ViewFrame, propose: ProposeFn) -> np.ndarray:
+    proposals = np.asarray(propose(frame.rgb, frame.depth_m, frame.intrinsics), dtype=np.float32)
+    if proposals.ndim != 2 or proposals.shape[1] != 4:
+        raise DatasetError(
+            f"propose() must return an (N, 4) array of xyxy boxes, got shape {proposals.shape}"
+        )
+    return proposals
 
 
 def open_dataset(root: Path) -> Dataset:

@@ -1,0 +1,88 @@
+"""I-MDETR on the held-out evaluation set: ICR, PR, BR and latency, beside the paper's numbers.
+
+The eval set (`nametk data eval-set`) has the paper's protocol: 20 scenes of
+6-8 objects, 15 instructions each, ~17% ambiguous, phrased with templates
+held out of training. Proposals come from RGB-D (toolkit.matcher.proposals),
+as in every evaluation. Definitions: toolkit/evaluate/grounding.py (BR is
+plain IoU > 0.5 in pixels, top-1 phrase box per target role).
+
+    python -m bench.bench_imdetr_eval --data data/eval
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from bench.machine import write_result
+from toolkit.dataset.reader import open_dataset
+from toolkit.evaluate.grounding import GroundingScore, score_prediction
+from toolkit.evaluate.statistics import Rate
+from toolkit.matcher.proposals import propose_boxes
+from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
+
+# Table I of the paper, manipulation process, w/o naming (percent).
+PAPER_WITHOUT_NAMING = {
+    "all": {"ICR": 95.3, "PR": 72.0, "BR": 57.0},
+    "unambiguous": {"ICR": 95.2, "PR": 71.5, "BR": 63.0},
+    "ambiguous": {"ICR": 96.1, "PR": 74.5, "BR": 27.5},
+}
+TARGETS = {"ICR_all": 0.97, "PR_all": 0.90, "BR_unambiguous": 0.85, "latency_ms": 50.0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path("data/eval"))
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR)
+    parser.add_argument("--condition", default="without_naming")
+    args = parser.parse_args()
+    dataset = open_dataset(args.data)
+    model = load_checkpoint(args.checkpoint)
+    groups: dict[str, list[GroundingScore]] = defaultdict(list)
+    latencies_ms = []
+    for instruction in dataset.iter_instructions(condition=args.condition):
+        frame = dataset.view_frame(instruction.scene_id, instruction.view)
+        proposals = propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+        start = time.perf_counter()
+        prediction = model.predict(frame.rgb, frame.depth_m, instruction.text, proposals)
+        latencies_ms.append(1000 * (time.perf_counter() - start))
+        score = score_prediction(prediction, instruction, frame)
+        groups["all"].append(score)
+        groups[instruction.ambiguity].append(score)
+        if instruction.ambiguity != "unambiguous":
+            groups["ambiguous"].append(score)
+    table = {
+        name: {
+            "ICR": Rate.of(s.class_ok for s in scores).to_dict(),
+            "PR": Rate.of(s.phrases_ok for s in scores).to_dict(),
+            "BR": Rate.of(s.boxes_ok for s in scores if s.boxes_ok is not None).to_dict(),
+        }
+        for name, scores in groups.items()
+    }
+    latency = statistics.median(latencies_ms)
+    result = {
+        "data": str(args.data),
+        "checkpoint": str(args.checkpoint),
+        "condition": args.condition,
+        "metrics": table,
+        "median_latency_ms_batch1": latency,
+        "latency_note": "predict() only; proposals are computed before the clock starts",
+        "paper_table1_without_naming_percent": PAPER_WITHOUT_NAMING,
+        "targets": TARGETS,
+    }
+    path = write_result(f"imdetr_eval_{args.condition}", result)
+    print(f"{'group':<22}{'ICR':>34}{'PR':>34}{'BR':>34}   paper ICR/PR/BR")
+    for name, scores in groups.items():
+        rates = [Rate.of(s.class_ok for s in scores), Rate.of(s.phrases_ok for s in scores),
+                 Rate.of(s.boxes_ok for s in scores if s.boxes_ok is not None)]
+        paper = PAPER_WITHOUT_NAMING.get(name)
+        beside = "/".join(f"{paper[m]:.1f}" for m in ("ICR", "PR", "BR")) if paper else "-"
+        print(f"{name:<22}" + "".join(f"{r!s:>34}" for r in rates) + f"   {beside}")
+    print(f"median batch-1 latency: {latency:.1f} ms -> {path}")
+
+
+if __name__ == "__main__":
+    main()

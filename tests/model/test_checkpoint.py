@@ -1,0 +1,50 @@
+"""Checkpoint round trip: identical outputs; only non-pretrained weights are saved."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from safetensors.torch import load_file
+
+from toolkit.errors import ModelError
+from toolkit.model.checkpoint import load_checkpoint, save_checkpoint
+from toolkit.model.records import GroundingSample
+
+Run = tuple[Path, dict[str, Any], list[GroundingSample]]
+
+
+def test_round_trip_gives_identical_outputs(trained_run: Run, tmp_path: Path) -> None:
+    out, _, samples = trained_run
+    first = load_checkpoint(out / "checkpoint")
+    save_checkpoint(tmp_path / "copy", first.model)
+    second = load_checkpoint(tmp_path / "copy")
+    for s in samples[:4]:
+        a = first.predict(s.rgb, s.depth_m, s.text, s.proposals_xyxy)
+        b = second.predict(s.rgb, s.depth_m, s.text, s.proposals_xyxy)
+        assert a.instruction_class == b.instruction_class
+        assert a.class_probs == b.class_probs
+        assert a.phrases == b.phrases
+        assert np.array_equal(a.boxes_xyxy, b.boxes_xyxy)
+        assert np.array_equal(a.box_scores, b.box_scores)
+
+
+def test_frozen_pretrained_weights_are_not_saved(trained_run: Run) -> None:
+    out, _, _ = trained_run
+    keys = load_file(str(out / "checkpoint" / "model.safetensors")).keys()
+    assert not any(k.startswith(("backbone.", "text_encoder.model.")) for k in keys)
+    assert any(k.startswith("text_encoder.resizer.") for k in keys)
+    config = json.loads((out / "checkpoint" / "config.json").read_text())
+    assert config["format"] == "imdetr"
+    assert config["model"]["d_model"] == 64
+
+
+def test_missing_or_foreign_checkpoint_is_a_model_error(tmp_path: Path) -> None:
+    with pytest.raises(ModelError, match="not a checkpoint"):
+        load_checkpoint(tmp_path)
+    (tmp_path / "config.json").write_text(json.dumps({"format": "other", "version": 1}))
+    with pytest.raises(ModelError, match="expected format"):
+        load_checkpoint(tmp_path)

@@ -1,0 +1,105 @@
+"""Scoring one I-MDETR prediction against its instruction, as the paper defines ICR, PR, BR.
+
+- ICR: the predicted instruction class is the annotated one.
+- PR: the set of extracted phrases, as (start, end, entity type), equals the
+  annotated set exactly (an extra or a missing phrase is a failure).
+- BR: for every target role of the instruction (src and dst for
+  pick-and-place, object_to_be_named for naming), the model's top-scoring
+  phrase of that role has a box whose plain IoU with the ground-truth box of
+  the intended object, in pixels, is > 0.5. A role whose object is not seen
+  in the view, or a missing phrase, fails. Not-supported instructions have
+  no target and are left out of BR (`boxes_ok` is None).
+
+A `name` span stands for its role's object in pick-and-place (as the paper's
+system does: "src or name"), so for BR a name phrase may serve a role whose
+annotated span is a name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolkit.language.records import Instruction
+from toolkit.model.records import Prediction, TypedPhrase
+from toolkit.sim.render import ViewFrame
+
+IOU_THRESHOLD = 0.5
+
+
+@dataclass(frozen=True)
+class GroundingScore:
+    class_ok: bool
+    phrases_ok: bool
+    boxes_ok: bool | None
+
+
+def iou_xyxy(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """Plain intersection over union of two pixel xyxy boxes."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def target_roles(instruction: Instruction) -> dict[str, int | None]:
+    """Role -> intended object index, for the roles BR checks."""
+    if instruction.instruction_class == "pick-and-place":
+        return {"src": instruction.src_index, "dst": instruction.dst_index}
+    if instruction.instruction_class == "naming-object":
+        return {"object_to_be_named": instruction.named_index}
+    return {}
+
+
+def _role_of_span(instruction: Instruction, entity_type: str, object_index: int | None) -> str:
+    if entity_type != "name" or object_index is None:
+        return entity_type
+    if object_index == instruction.src_index:
+        return "src"
+    if object_index == instruction.dst_index:
+        return "dst"
+    return entity_type
+
+
+def best_phrase(prediction: Prediction, role: str, *, name_may_serve: bool) -> TypedPhrase | None:
+    """The top-scoring predicted phrase for a role (a name phrase too, when allowed)."""
+    wanted = {role, "name"} if name_may_serve else {role}
+    found = [p for p in prediction.phrases if p.entity_type in wanted]
+    return max(found, key=lambda p: p.score, default=None)
+
+
+def score_prediction(prediction: Prediction, instruction: Instruction, frame: ViewFrame) -> GroundingScore:
+    """ICR/PR/BR outcomes of one prediction (see the module docstring for the definitions)."""
+    extracted = {(p.start, p.end, p.entity_type) for p in prediction.phrases}
+    wanted = {(s.start, s.end, s.entity_type) for s in instruction.spans}
+    roles = target_roles(instruction)
+    boxes_ok: bool | None = None
+    if roles:
+        named_roles = {
+            _role_of_span(instruction, s.entity_type, s.object_index)
+            for s in instruction.spans
+            if s.entity_type == "name"
+        }
+        hits = []
+        for role, index in roles.items():
+            seen = frame.box_of(index) if index is not None else None
+            phrase = best_phrase(prediction, role, name_may_serve=role in named_roles)
+            hits.append(
+                seen is not None
+                and phrase is not None
+                and phrase.box_xyxy is not None
+                and iou_xyxy(phrase.box_xyxy, seen.box_xyxy) > IOU_THRESHOLD
+            )
+        boxes_ok = all(hits)
+    return GroundingScore(
+        class_ok=prediction.instruction_class == instruction.instruction_class,
+        phrases_ok=extracted == wanted,
+        boxes_ok=boxes_ok,
+    )
+
+
+def boxes_array(frame: ViewFrame) -> np.ndarray:
+    """Ground-truth visible boxes of a view as an (N, 4) array (for oracle-proposal checks)."""
+    return np.asarray([b.box_xyxy for b in frame.boxes], dtype=np.float32).reshape(-1, 4)

@@ -1,0 +1,57 @@
+"""CLI command ``nametk train imdetr`` (registered by the CLI module)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from toolkit.errors import NametkError
+
+log = logging.getLogger(__name__)
+
+
+def imdetr(
+    data: Annotated[Path, typer.Option("--data", help="dataset folder", exists=True, file_okay=False)],
+    out: Annotated[Path, typer.Option("--out", help="output folder (checkpoint/, best/, metrics.json)")],
+    epochs: Annotated[int, typer.Option(min=1, help="training epochs")] = 10,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    batch_size: Annotated[int, typer.Option(min=1, help="samples per step")] = 16,
+    lr: Annotated[float, typer.Option(min=0.0, help="learning rate (AdamW)")] = 3e-4,
+    query_mode: Annotated[str, typer.Option(help="proposals | learned")] = "proposals",
+    precision: Annotated[str, typer.Option(help="auto | bf16 | fp32")] = "auto",
+    cache_dir: Annotated[Path | None, typer.Option(help="persist frozen features here")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="continue from OUT/checkpoint")] = False,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Train I-MDETR on a grounding dataset.
+
+    Example:
+
+        nametk train imdetr --data data/grounding --out runs/imdetr --epochs 10 --seed 0
+    """
+    from toolkit.model.config import IMDETRConfig, TrainConfig
+    from toolkit.model.dataset_io import load_grounding_samples
+    from toolkit.model.train import train_imdetr
+
+    try:
+        config = TrainConfig(
+            model=IMDETRConfig(query_mode=query_mode),  # type: ignore[arg-type]
+            epochs=epochs,
+            batch_size=batch_size,
+            lr=lr,
+            precision=precision,  # type: ignore[arg-type]
+            cache_dir=None if cache_dir is None else str(cache_dir),
+        )
+        train, val = load_grounding_samples(data)
+        metrics = train_imdetr(train, val, config, out, seed=seed, progress=progress, resume=resume)
+    except NametkError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from exc
+    val_metrics = metrics["val"]
+    typer.echo(
+        f"ICR {val_metrics.get('ICR', 0):.3f}  PR {val_metrics.get('PR', 0):.3f}  "
+        f"BR {val_metrics.get('BR', 0):.3f}  ({metrics['epochs_run']} epochs, {metrics['precision']})"
+    )

@@ -1,0 +1,120 @@
+"""Prediction heads of I-MDETR.
+
+All heads output float32 logits/boxes whatever the autocast dtype, so losses
+and masking (-1e4 fill) stay stable under bf16.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from toolkit.model.records import BIO_TAGS, ENTITY_TYPES, INSTRUCTION_CLASSES
+
+MASKED_LOGIT = -1e4
+
+
+class MLP(nn.Module):
+    """Plain MLP with ReLU between ``num_layers`` linear layers (DETR)."""
+
+    def __init__(self, d_in: int, d_hidden: int, d_out: int, num_layers: int) -> None:
+        super().__init__()
+        dims = [d_in] + [d_hidden] * (num_layers - 1) + [d_out]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(dims))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for i, layer in enumerate(self.layers):
+            x = layer(x)
+            if i < len(self.layers) - 1:
+                x = F.relu(x)
+        return x
+
+
+def inverse_sigmoid(x: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
+    x = x.clamp(eps, 1 - eps)
+    return torch.log(x / (1 - x))
+
+
+class BoxHead(nn.Module):
+    """Queries (B, Q, d) -> boxes (B, Q, 4) normalised cxcywh.
+
+    With reference boxes (proposals mode) the head predicts a delta in
+    inverse-sigmoid space, initialised to zero so that training starts from
+    the proposal; without, it predicts absolute boxes.
+    """
+
+    def __init__(self, d_model: int) -> None:
+        super().__init__()
+        self.mlp = MLP(d_model, d_model, 4, 3)
+        last = self.mlp.layers[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+
+    def forward(self, queries: torch.Tensor, reference: torch.Tensor | None) -> torch.Tensor:
+        delta = self.mlp(queries).float()
+        if reference is None:
+            return delta.sigmoid()
+        return (inverse_sigmoid(reference.float()) + delta).sigmoid()
+
+
+class SoftTokenHead(nn.Module):
+    """MDETR's soft-token prediction: query -> logits over token positions + no-object.
+
+    forward(queries (B, Q, d), text_pad (B, L) True = pad) -> (B, Q, L + 1) with
+    the last index the no-object slot; padded positions are masked.
+    """
+
+    def __init__(self, d_model: int, max_tokens: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(d_model, max_tokens + 1)
+
+    def forward(self, queries: torch.Tensor, text_pad: torch.Tensor) -> torch.Tensor:
+        logits = self.linear(queries).float()
+        num_tokens = text_pad.shape[1]
+        tokens = logits[..., :num_tokens].masked_fill(text_pad[:, None, :], MASKED_LOGIT)
+        return torch.cat([tokens, logits[..., -1:]], dim=-1)
+
+
+class ContrastiveProjection(nn.Module):
+    """Project queries and tokens to the L2-normalised alignment space (MDETR, 64-d)."""
+
+    def __init__(self, d_model: int, align_dim: int) -> None:
+        super().__init__()
+        self.query_proj = nn.Linear(d_model, align_dim)
+        self.token_proj = nn.Linear(d_model, align_dim)
+
+    def forward(self, queries: torch.Tensor, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        q = F.normalize(self.query_proj(queries).float(), dim=-1)
+        t = F.normalize(self.token_proj(tokens).float(), dim=-1)
+        return q, t
+
+
+class TextHeads(nn.Module):
+    """Per-token BIO tags (len(BIO_TAGS) = 9) and the instruction class from [CLS].
+
+    forward(text_tokens (B, L, d)) -> (bio_logits (B, L, 9), class_logits (B, 3)).
+    """
+
+    def __init__(self, d_model: int) -> None:
+        super().__init__()
+        self.bio = MLP(d_model, d_model, len(BIO_TAGS), 2)
+        self.cls = MLP(d_model, d_model, len(INSTRUCTION_CLASSES), 2)
+
+    def forward(self, text_tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.bio(text_tokens).float(), self.cls(text_tokens[:, 0]).float()
+
+
+class QueryTypeHead(nn.Module):
+    """Auxiliary entity type per query: (B, Q, d) -> (B, Q, len(ENTITY_TYPES) + 1), last = none."""
+
+    def __init__(self, d_model: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(d_model, len(ENTITY_TYPES) + 1)
+
+    def forward(self, queries: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = self.linear(queries).float()
+        return out

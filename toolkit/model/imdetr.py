@@ -1,0 +1,186 @@
+"""The I-MDETR network: features in, MDETR-style outputs (+ entity types, class) out.
+
+The pretrained parts (`RGBBackbone`, MiniLM inside `TextEncoder`) run in
+`features.py`, so that frozen features can be cached; `IMDETRModel.forward`
+takes their outputs as a `ModelInputs`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from toolkit.model.backbone import RGB_S16_CHANNELS, RGB_S32_CHANNELS, DepthBranch, RGBBackbone
+from toolkit.model.config import IMDETRConfig
+from toolkit.model.heads import (
+    MLP,
+    BoxHead,
+    ContrastiveProjection,
+    QueryTypeHead,
+    SoftTokenHead,
+    TextHeads,
+)
+from toolkit.model.position_encoding import sine_position_2d, sine_position_boxes
+from toolkit.model.text_encoder import TEXT_HIDDEN_DIM, TextEncoder
+from toolkit.model.transformer import CrossModalTransformer
+
+_ROI_GRID = 4  # sample points per side when pooling a proposal's features
+
+
+@dataclass(frozen=True)
+class ModelInputs:
+    """One padded batch for `IMDETRModel.forward`.
+
+    rgb_s16: (B, 112, h, w) EfficientNet stride-16 features.
+    rgb_s32: (B, 320, h', w') stride-32 features.
+    depth_half: (B, 1, H/2, W/2) depth in metres at half the input size, 0 = no reading.
+    text_hidden: (B, L, 384) MiniLM hidden states.
+    text_pad: (B, L) bool, True = padding token.
+    proposals: (B, Q, 4) normalised cxcywh query boxes (zeros where padded;
+        ignored in ``learned`` mode).
+    query_pad: (B, Q) bool, True = padding query.
+    """
+
+    rgb_s16: torch.Tensor
+    rgb_s32: torch.Tensor
+    depth_half: torch.Tensor
+    text_hidden: torch.Tensor
+    text_pad: torch.Tensor
+    proposals: torch.Tensor
+    query_pad: torch.Tensor
+
+
+def roi_pool(feature_map: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Average of bilinear samples on a 4x4 grid inside each box.
+
+    feature_map: (B, d, h, w); boxes: (B, Q, 4) normalised cxcywh -> (B, Q, d).
+    """
+    b, q = boxes.shape[:2]
+    steps = (torch.arange(_ROI_GRID, dtype=boxes.dtype, device=boxes.device) + 0.5) / _ROI_GRID - 0.5
+    cx, cy, w, h = boxes.unbind(-1)
+    xs = cx[..., None] + steps * w[..., None]  # (B, Q, G)
+    ys = cy[..., None] + steps * h[..., None]
+    grid = torch.stack(
+        [
+            xs[:, :, None, :].expand(b, q, _ROI_GRID, _ROI_GRID),
+            ys[:, :, :, None].expand(b, q, _ROI_GRID, _ROI_GRID),
+        ],
+        dim=-1,
+    )
+    grid = (grid * 2 - 1).reshape(b, q * _ROI_GRID, _ROI_GRID, 2).to(feature_map.dtype)
+    sampled = F.grid_sample(feature_map, grid, mode="bilinear", align_corners=False)
+    return sampled.reshape(b, -1, q, _ROI_GRID * _ROI_GRID).mean(-1).transpose(1, 2)
+
+
+class IMDETRModel(nn.Module):
+    """I-MDETR. Holds the pretrained encoders too (`backbone`, `text_encoder`).
+
+    forward(inputs) returns a dict:
+        pred_boxes (B, Q, 4) normalised cxcywh;
+        pred_logits (B, Q, L + 1) soft-token logits, last = no-object;
+        proj_queries (B, Q, 64), proj_tokens (B, L, 64) L2-normalised;
+        bio_logits (B, L, 9) over `BIO_TAGS`; class_logits (B, 3);
+        query_type_logits (B, Q, 5) over `ENTITY_TYPES` + none;
+        query_pad (B, Q), text_pad (B, L) bool, True = padding.
+    """
+
+    def __init__(self, config: IMDETRConfig) -> None:
+        super().__init__()
+        d = config.d_model
+        self.config = config
+        self.backbone = RGBBackbone(freeze=config.freeze_backbone)
+        self.text_encoder = TextEncoder(
+            d_model=d,
+            max_tokens=config.max_text_tokens,
+            freeze=config.freeze_text,
+            dropout=config.dropout,
+        )
+        self.depth_branch = DepthBranch(d_model=d, max_depth_m=config.max_depth_m)
+        self.image_proj = nn.Conv2d(RGB_S16_CHANNELS + RGB_S32_CHANNELS, d, 1)
+        self.image_norm = nn.GroupNorm(8, d)
+        self.transformer = CrossModalTransformer(
+            d_model=d,
+            n_heads=config.n_heads,
+            enc_layers=config.enc_layers,
+            dec_layers=config.dec_layers,
+            ffn_dim=config.ffn_dim,
+            dropout=config.dropout,
+        )
+        self.box_embed = MLP(4, d, d, 2)
+        self.box_pos = nn.Linear(d, d)
+        self.query_embed = nn.Embedding(config.num_queries, d)
+        self.box_head = BoxHead(d)
+        self.soft_token_head = SoftTokenHead(d, self.text_encoder.max_tokens)
+        self.align = ContrastiveProjection(d, config.align_dim)
+        self.text_heads = TextHeads(d)
+        self.query_type_head = QueryTypeHead(d)
+        assert TEXT_HIDDEN_DIM == 384
+
+    def _image_tokens(self, inputs: ModelInputs) -> tuple[torch.Tensor, int, int]:
+        s16 = inputs.rgb_s16
+        h, w = s16.shape[-2:]
+        s32 = F.interpolate(inputs.rgb_s32.to(s16.dtype), size=(h, w), mode="nearest")
+        feats = self.image_proj(torch.cat([s16, s32], dim=1))
+        depth = self.depth_branch(inputs.depth_half)
+        depth = F.interpolate(depth, size=(h, w), mode="nearest") if depth.shape[-2:] != (h, w) else depth
+        feats = self.image_norm(feats + depth)
+        return feats.flatten(2).transpose(1, 2), h, w
+
+    def _queries(
+        self, inputs: ModelInputs, image_memory: torch.Tensor, h: int, w: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        b = image_memory.shape[0]
+        if self.config.query_mode == "learned":
+            pos = self.query_embed.weight[None].expand(b, -1, -1)
+            return torch.zeros_like(pos), pos, None
+        boxes = inputs.proposals
+        fmap = image_memory.transpose(1, 2).reshape(b, -1, h, w)
+        content = roi_pool(fmap, boxes) + self.box_embed(boxes)
+        pos = self.box_pos(sine_position_boxes(boxes, self.config.d_model))
+        return content, pos, boxes
+
+    def forward(self, inputs: ModelInputs) -> dict[str, torch.Tensor]:
+        image, h, w = self._image_tokens(inputs)
+        text = self.text_encoder.resize(inputs.text_hidden.to(image.dtype))
+        b, n_img = image.shape[:2]
+        img_pos = sine_position_2d(h, w, self.config.d_model).to(image)[None].expand(b, -1, -1)
+        pos = torch.cat([img_pos, torch.zeros_like(text)], dim=1)
+        pad = torch.cat([torch.zeros(b, n_img, dtype=torch.bool), inputs.text_pad], dim=1)
+        memory = self.transformer.encode(torch.cat([image, text], dim=1), pos, pad)
+        tgt, query_pos, reference = self._queries(inputs, memory[:, :n_img], h, w)
+        query_pad = inputs.query_pad
+        hs = self.transformer.decode(tgt, query_pos, query_pad, memory, pos, pad)
+        text_memory = memory[:, n_img:]
+        proj_q, proj_t = self.align(hs, text_memory)
+        bio_logits, class_logits = self.text_heads(text_memory)
+        return {
+            "pred_boxes": self.box_head(hs, reference),
+            "pred_logits": self.soft_token_head(hs, inputs.text_pad),
+            "proj_queries": proj_q,
+            "proj_tokens": proj_t,
+            "bio_logits": bio_logits,
+            "class_logits": class_logits,
+            "query_type_logits": self.query_type_head(hs),
+            "query_pad": query_pad,
+            "text_pad": inputs.text_pad,
+        }
+
+    def pretrained_prefixes(self) -> tuple[str, ...]:
+        """State-dict prefixes of frozen pretrained parts (reloaded from the wheels, not saved)."""
+        prefixes: list[str] = []
+        if self.config.freeze_backbone:
+            prefixes.append("backbone.")
+        if self.config.freeze_text:
+            prefixes.append("text_encoder.model.")
+        return tuple(prefixes)
+
+
+def build_model(config: IMDETRConfig) -> IMDETRModel:
+    """Build I-MDETR with the pretrained EfficientNet-Lite0 and MiniLM weights from the wheels."""
+    return IMDETRModel(config)
+
+
+__all__ = ["IMDETRModel", "ModelInputs", "RGBBackbone", "build_model", "roi_pool"]

@@ -1,0 +1,183 @@
+"""Inference API: `IMDETR.predict` / `predict_batch` on raw RGB-D + text.
+
+Defined behaviour on awkward input:
+    * empty or whitespace-only text -> class ``instruction-not-supported``,
+      probability 1, no phrases, no boxes (the model is not run);
+    * text over the token limit -> truncated (``Prediction.truncated``);
+      phrases can only come from the kept part;
+    * depth NaN / inf / negative -> 0 = no reading;
+    * wrong image/depth shape or dtype, non-string text, NaN proposals -> `ModelError`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+
+from toolkit.errors import ModelError
+from toolkit.model.config import IMDETRConfig
+from toolkit.model.decode import decode_prediction, empty_text_prediction
+from toolkit.model.features import (
+    ImageFeatures,
+    TextFeatures,
+    collate,
+    compute_image_features,
+    compute_text_features,
+    learned_query_inputs,
+)
+from toolkit.model.imdetr import IMDETRModel
+from toolkit.model.precision import resolve_precision
+from toolkit.model.preprocess import check_depth, check_proposals, check_rgb
+from toolkit.model.records import Prediction
+
+log = logging.getLogger(__name__)
+
+# (rgb (H, W, 3) uint8, depth_m (H, W) float32) -> (N, 4) pixel xyxy boxes. Bind
+# camera intrinsics with functools.partial, e.g.
+# partial(lambda rgb, d, k: propose(rgb, d, k), k=intrinsics).
+ProposalFn = Callable[[np.ndarray, np.ndarray], "np.ndarray | Sequence[Sequence[float]]"]
+
+
+class IMDETR:
+    """I-MDETR predictor.
+
+    Args:
+        model: a built (and usually trained) `IMDETRModel`; put in eval mode.
+        proposal_fn: called as ``proposal_fn(rgb, depth_m)`` when ``predict`` is
+            given no proposals (``proposals`` query mode only).
+        precision: ``fp32`` (default, deterministic), ``bf16`` or ``auto``: the
+            precision of the image backbone. MiniLM and the transformer always
+            run in fp32 here: at inference batch sizes, bf16 autocast re-casts
+            their weights on every call and costs more than its matmuls save
+            (measured with `bench/bench_imdetr_latency.py`).
+
+    With a frozen backbone the predictor runs a BatchNorm-folded copy of it
+    (`RGBBackbone.fused_for_inference`), made here: weights loaded into
+    ``model.backbone`` later are not seen.
+    """
+
+    def __init__(
+        self, model: IMDETRModel, *, proposal_fn: ProposalFn | None = None, precision: str = "fp32"
+    ) -> None:
+        self.model = model.eval()
+        self.proposal_fn = proposal_fn
+        self.precision = resolve_precision(precision)
+        # A frozen backbone never changes, so a BatchNorm-folded, channels_last copy
+        # can stand in for it (same features up to rounding, ~1.5x faster).
+        self.backbone = (
+            model.backbone.fused_for_inference() if model.config.freeze_backbone else model.backbone
+        )
+
+    @property
+    def config(self) -> IMDETRConfig:
+        return self.model.config
+
+    def predict(
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        text: str,
+        proposals_xyxy: np.ndarray | None = None,
+    ) -> Prediction:
+        """Predict class, typed phrases and their boxes for one instruction.
+
+        rgb: (H, W, 3) uint8, any size; depth_m: (H, W) metres, 0 = no reading;
+        proposals_xyxy: (N, 4) pixel xyxy, or None to call ``proposal_fn``.
+        Boxes in the result are pixel xyxy in this image.
+        """
+        props = None if proposals_xyxy is None else [proposals_xyxy]
+        return self.predict_batch([rgb], [depth_m], [text], props)[0]
+
+    def predict_batch(
+        self,
+        rgbs: Sequence[np.ndarray],
+        depths_m: Sequence[np.ndarray],
+        texts: Sequence[str],
+        proposals_xyxy: Sequence[np.ndarray | None] | None = None,
+    ) -> list[Prediction]:
+        """`predict` over a batch (e.g. for replay); one `Prediction` per input, in order."""
+        if not len(rgbs) == len(depths_m) == len(texts):
+            raise ModelError(
+                f"batch lengths differ: {len(rgbs)} images, {len(depths_m)} depths, {len(texts)} texts"
+            )
+        props_in: Sequence[np.ndarray | None] = (
+            proposals_xyxy if proposals_xyxy is not None else [None] * len(rgbs)
+        )
+        if len(props_in) != len(rgbs):
+            raise ModelError(f"{len(props_in)} proposal arrays for {len(rgbs)} images")
+        results: list[Prediction | None] = [None] * len(rgbs)
+        todo = []
+        for i, text in enumerate(texts):
+            if not isinstance(text, str):
+                raise ModelError(f"text must be a str, got {type(text).__name__}")
+            rgb = check_rgb(rgbs[i])
+            depth = check_depth(depths_m[i], rgb.shape[:2])
+            if not text.strip():
+                results[i] = empty_text_prediction()
+                continue
+            todo.append((i, rgb, depth, text, self._proposals(rgb, depth, props_in[i])))
+        if todo:
+            for (i, *_), pred in zip(todo, self._run(todo), strict=True):
+                results[i] = pred
+        return [r for r in results if r is not None]
+
+    def _proposals(self, rgb: np.ndarray, depth: np.ndarray, given: np.ndarray | None) -> np.ndarray:
+        height, width = rgb.shape[:2]
+        if self.config.query_mode == "learned":
+            return np.zeros((0, 4), dtype=np.float32)
+        if given is None:
+            if self.proposal_fn is None:
+                raise ModelError("no proposals given and the predictor has no proposal_fn")
+            given = np.asarray(self.proposal_fn(rgb, depth), dtype=np.float32).reshape(-1, 4)
+        return check_proposals(given, width, height, self.config.num_queries)
+
+    @torch.inference_mode()
+    def _run(self, todo: list[tuple[int, np.ndarray, np.ndarray, str, np.ndarray]]) -> list[Prediction]:
+        rgbs = [t[1] for t in todo]
+        texts = [t[3] for t in todo]
+        images = self.image_features(rgbs, [t[2] for t in todo])
+        text_feats = self.text_features(texts)
+        outputs = self.forward(images, text_feats, [t[4] for t in todo])
+        return [
+            decode_prediction(
+                outputs,
+                k,
+                text=texts[k],
+                char_spans=text_feats[k].char_spans,
+                image_wh=(rgbs[k].shape[1], rgbs[k].shape[0]),
+                temperature=self.config.temperature,
+                truncated=text_feats[k].truncated,
+            )
+            for k in range(len(todo))
+        ]
+
+    # The stages of `predict_batch`, public for benchmarks and for callers that
+    # reuse one image's features across instructions. Inputs are already checked.
+
+    def image_features(
+        self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray]
+    ) -> list[ImageFeatures]:
+        """Backbone features of checked (H, W, 3) uint8 images and (H, W) float32 depths."""
+        return compute_image_features(
+            self.model, rgbs, depths_m, precision=self.precision, backbone=self.backbone
+        )
+
+    def text_features(self, texts: Sequence[str]) -> list[TextFeatures]:
+        """MiniLM features of non-empty texts (fp32)."""
+        return compute_text_features(self.model, texts, precision="fp32")
+
+    def forward(
+        self,
+        images: Sequence[ImageFeatures],
+        texts: Sequence[TextFeatures],
+        proposals: Sequence[np.ndarray],
+    ) -> dict[str, torch.Tensor]:
+        """Transformer and heads (fp32); proposals per image (N_i, 4) normalised cxcywh (see `collate`)."""
+        inputs = collate(images, texts, proposals, self.config.num_queries)
+        if self.config.query_mode == "learned":
+            inputs = learned_query_inputs(inputs, self.config.num_queries)
+        outputs: dict[str, torch.Tensor] = self.model(inputs)
+        return outputs
