@@ -19,8 +19,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from toolkit.language.records import Instruction
 from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.sim.render import ViewFrame
@@ -98,8 +96,3 @@ def score_prediction(prediction: Prediction, instruction: Instruction, frame: Vi
         phrases_ok=extracted == wanted,
         boxes_ok=boxes_ok,
     )
-
-
-def boxes_array(frame: ViewFrame) -> np.ndarray:
-    """Ground-truth visible boxes of a view as an (N, 4) array (for oracle-proposal checks)."""
-    return np.asarray([b.box_xyxy for b in frame.boxes], dtype=np.float32).reshape(-1, 4)
