@@ -17,9 +17,13 @@ CAN, TRAY = (100.0, 100.0, 140.0, 180.0), (300.0, 200.0, 460.0, 300.0)
 def _frame() -> ViewFrame:
     boxes = (ObjectBox(0, "cola_can", CAN, 100, 1.0), ObjectBox(1, "wooden_tray", TRAY, 900, 1.0))
     return ViewFrame(
-        view="front", rgb=np.zeros((480, 640, 3), np.uint8), depth_m=np.zeros((480, 640), np.float32),
-        instance_mask=np.zeros((480, 640), np.uint8), boxes=boxes,
-        intrinsics=Intrinsics.from_fovy(640, 480, 45.0), world_from_camera=np.eye(4),
+        view="front",
+        rgb=np.zeros((480, 640, 3), np.uint8),
+        depth_m=np.zeros((480, 640), np.float32),
+        instance_mask=np.zeros((480, 640), np.uint8),
+        boxes=boxes,
+        intrinsics=Intrinsics.from_fovy(640, 480, 45.0),
+        world_from_camera=np.eye(4),
     )
 
 
@@ -28,7 +32,9 @@ def _instruction() -> Instruction:
     return Instruction(TEXT, "pick-and-place", spans, src_index=0, dst_index=1)
 
 
-def _phrase(start: int, end: int, kind: str, box: tuple[float, ...] | None, score: float = 0.9) -> TypedPhrase:
+def _phrase(
+    start: int, end: int, kind: str, box: tuple[float, ...] | None, score: float = 0.9
+) -> TypedPhrase:
     return TypedPhrase(TEXT[start:end], start, end, kind, score, box, 0.8)  # type: ignore[arg-type]
 
 
