@@ -1,0 +1,35 @@
+"""Few-shot matching of named objects: RGB-D proposals, crop embeddings, a persistent memory.
+
+- proposals.py: `propose(rgb, depth_m, intrinsics)` -> object proposals (boxes + masks), no sim truth.
+- crops.py: the RGB-D crop of one object and the network input made from it.
+- memory.py: `ObjectMemory`, named objects and their views in SQLite.
+- network.py / embedders.py: the ArcFace-trained embedding net; the EfficientNet-Lite0 baseline.
+- matching.py: `FewShotMatcher.memorise` / `.find` (SVM over memorised views vs the scene).
+- checkpoint.py: `load_matcher()` (the shipped checkpoint by default).
+- appearance.py / dataset.py / train.py / commands.py: training data, training, the CLI command.
+- evaluation.py: identification episodes for benchmarks.
+
+Importing this package loads neither torch nor mujoco.
+"""
+
+from toolkit.matcher.checkpoint import load_matcher
+from toolkit.matcher.crops import ObjectCrop, crop_object
+from toolkit.matcher.matching import FewShotMatcher, MatchConfig, MatchResult
+from toolkit.matcher.memory import MemorisedView, ObjectMemory, normalise_name
+from toolkit.matcher.proposals import Proposal, ProposalConfig, propose, propose_boxes
+
+__all__ = [
+    "FewShotMatcher",
+    "MatchConfig",
+    "MatchResult",
+    "MemorisedView",
+    "ObjectCrop",
+    "ObjectMemory",
+    "Proposal",
+    "ProposalConfig",
+    "crop_object",
+    "load_matcher",
+    "normalise_name",
+    "propose",
+    "propose_boxes",
+]

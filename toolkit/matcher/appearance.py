@@ -1,0 +1,115 @@
+"""Appearance variants for training the embedding: recoloured objects and changed lighting.
+
+The catalog is never edited: a variant is applied to a compiled world by
+rewriting the geom and material colours of one object's body (and the
+lights) in `model`, right before rendering. An identity is a pair
+(catalog id, variant); variant 0 is the catalog's own look. Variant colours
+are a deterministic function of (catalog id, variant), so every scene that
+shows an identity shows the same colours; lighting and a small colour
+jitter are per-render nuisances drawn from the generator passed in.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolkit.sim.world import World
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Scales and offsets applied to the world's lights for one render."""
+
+    diffuse_scale: float = 1.0
+    ambient: float = 0.35
+    shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def sample_lighting(rng: np.random.Generator) -> Lighting:
+    """A random lighting change of the kind a lab sees over a day."""
+    shift = rng.uniform(-0.4, 0.4, size=3)
+    return Lighting(diffuse_scale=float(rng.uniform(0.6, 1.35)), ambient=float(rng.uniform(0.2, 0.5)),
+                    shift_m=(float(shift[0]), float(shift[1]), float(shift[2])))
+
+
+class AppearanceEditor:
+    """Edits one world's colours and lights; `reset` restores what it found."""
+
+    def __init__(self, world: World) -> None:
+        model = world.model
+        self.world = world
+        self._geom_rgba = model.geom_rgba.copy()
+        self._mat_rgba = model.mat_rgba.copy()
+        self._light_diffuse = model.light_diffuse.copy()
+        self._light_pos = model.light_pos.copy()
+        self._ambient = model.vis.headlight.ambient.copy()
+
+    def reset(self) -> None:
+        model = self.world.model
+        model.geom_rgba[:] = self._geom_rgba
+        model.mat_rgba[:] = self._mat_rgba
+        model.light_diffuse[:] = self._light_diffuse
+        model.light_pos[:] = self._light_pos
+        model.vis.headlight.ambient[:] = self._ambient
+
+    def recolour(self, index: int, catalog_id: str, variant: int, *, rng: np.random.Generator,
+                 jitter: float = 0.03) -> None:
+        """Give instance `index` the colours of `variant` (0 = catalog colours) plus a small jitter."""
+        model = self.world.model
+        body = self.world.instances[index].body_id
+        geoms = np.flatnonzero(model.geom_bodyid == body)
+        transform = variant_transform(catalog_id, variant)
+        for g in geoms:
+            model.geom_rgba[g, :3] = _jittered(transform.apply(self._geom_rgba[g, :3]), rng, jitter)
+            mat = int(model.geom_matid[g])
+            if mat >= 0:
+                model.mat_rgba[mat, :3] = _jittered(transform.apply(self._mat_rgba[mat, :3]), rng, jitter)
+
+    def light(self, lighting: Lighting) -> None:
+        model = self.world.model
+        model.light_diffuse[:] = np.clip(self._light_diffuse * lighting.diffuse_scale, 0, 1)
+        model.light_pos[:] = self._light_pos + np.asarray(lighting.shift_m)
+        model.vis.headlight.ambient[:] = lighting.ambient
+
+
+@dataclass(frozen=True)
+class VariantTransform:
+    """A colour change in HSV: hue rotation, saturation/value scales, and a tint for greys."""
+
+    hue_shift: float = 0.0
+    saturation_scale: float = 1.0
+    value_scale: float = 1.0
+    grey_hue: float = 0.0
+    grey_saturation: float = 0.0
+
+    def apply(self, rgb: np.ndarray) -> np.ndarray:
+        h, s, v = colorsys.rgb_to_hsv(*(float(c) for c in np.clip(rgb, 0, 1)))
+        if s < 0.15:
+            # Hue rotation does nothing to white, grey and black: tint them instead.
+            h, s = self.grey_hue, max(s, self.grey_saturation)
+        h = (h + self.hue_shift) % 1.0
+        s = min(1.0, s * self.saturation_scale)
+        v = min(1.0, max(0.05, v * self.value_scale))
+        return np.asarray(colorsys.hsv_to_rgb(h, s, v))
+
+
+def variant_transform(catalog_id: str, variant: int) -> VariantTransform:
+    """The fixed colour change of identity (catalog_id, variant)."""
+    if variant == 0:
+        return VariantTransform()
+    rng = np.random.default_rng(zlib.crc32(f"{catalog_id}#{variant}".encode()))
+    return VariantTransform(
+        hue_shift=float(rng.uniform(0.12, 0.88)),
+        saturation_scale=float(rng.uniform(0.7, 1.3)),
+        value_scale=float(rng.uniform(0.65, 1.2)),
+        grey_hue=float(rng.uniform(0, 1)),
+        grey_saturation=float(rng.uniform(0.35, 0.8)),
+    )
+
+
+def _jittered(rgb: np.ndarray, rng: np.random.Generator, jitter: float) -> np.ndarray:
+    return np.clip(rgb * (1 + rng.uniform(-jitter, jitter, size=3)), 0, 1)
