@@ -155,6 +155,20 @@ def memory(counts: list[int], width: int, height: int, root: Path) -> dict[str, 
     }
 
 
+def _earlier_memory_result() -> dict[str, Any] | None:
+    """Keep the last memory measurement (it takes ~10 minutes) when this run skips it."""
+    from bench.machine import RESULTS_DIR
+
+    try:
+        previous = json.loads((RESULTS_DIR / "datagen.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    earlier = previous.get("memory")
+    if earlier and "measured_on" not in earlier:
+        earlier["measured_on"] = previous.get("machine", {}).get("date")
+    return earlier
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=8, help="scenes for the throughput comparison")
@@ -194,6 +208,8 @@ def main() -> None:
                 f"{m['parent_peak_ratio_large_over_small']:.3f}, "
                 f"worker {m['worker_peak_ratio_large_over_small']:.3f}"
             )
+        else:
+            result["memory"] = _earlier_memory_result()
     print(f"-> {write_result('datagen', result, 'pyarrow', 'opencv-python-headless')}")
 
 
