@@ -20,6 +20,7 @@ from toolkit.errors import NametkError
 from toolkit.matcher import commands as matcher_commands
 from toolkit.model import commands as model_commands
 from toolkit.sim import commands as sim_commands
+from toolkit.sim import pickplace_command
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -62,6 +63,7 @@ app.add_typer(train_app, name="train")
 
 _command(sim_app, "scene", sim_commands.scene)
 _command(sim_app, "catalog", sim_commands.catalog)
+_command(sim_app, "pick-place", pickplace_command.pick_place)
 _command(data_app, "generate", data_commands.generate)
 _command(data_app, "eval-set", data_commands.eval_set)
 _command(data_app, "import", data_commands.import_)

@@ -1,0 +1,97 @@
+"""Scripted pick-and-place success rate with ground-truth boxes, and its cost.
+
+Seeded random (src, dst) pairs in 6-8-object scenes (seed i, pair chosen as
+`nametk sim pick-place` does), boxes taken from the rendered front view. The
+figure is the success rate (target >= 95%) with n, k and a 95% Wilson
+interval, plus median wall and CPU time per episode (rebuild, render and
+the episode itself; scene sampling excluded).
+
+    python -m bench.bench_pick_place --pairs 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from typing import Any
+
+from rich.progress import Progress
+
+import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
+from bench.machine import write_result
+from toolkit.errors import NametkError
+from toolkit.sim.catalog import default_catalog
+from toolkit.sim.pickplace import run_scene_episode
+from toolkit.sim.pickplace_command import scene_for
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion k/n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    denom = 1 + z * z / n
+    center = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, center - half), min(1.0, center + half))
+
+
+def run_one(seed: int, view: str) -> dict[str, Any]:
+    catalog = default_catalog()
+    spec, src, dst = scene_for(seed, catalog, None, None)
+    ids = spec.catalog_ids
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        _, outcome = run_scene_episode(spec, catalog, src_index=src, dst_index=dst, view=view)
+    except NametkError as exc:  # src/dst not visible in the view: a failed episode, not a crash
+        return {"seed": seed, "src": ids[src], "dst": ids[dst], "success": False, "reason": str(exc),
+                "error": str(exc), "wall_s": time.perf_counter() - wall0,
+                "cpu_s": time.process_time() - cpu0, "sim_s": 0.0}
+    return {"seed": seed, "src": ids[src], "dst": ids[dst], "success": outcome.success,
+            "reason": outcome.reason, "error": outcome.error, "held_right_object": outcome.held_index == src,
+            "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0,
+            "episode_wall_s": outcome.wall_s, "sim_s": outcome.sim_s}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=60, help="number of seeded (src, dst) pairs")
+    parser.add_argument("--first-seed", type=int, default=5000)
+    parser.add_argument("--view", default="front")
+    args = parser.parse_args()
+    rows = []
+    with Progress() as progress:
+        task = progress.add_task("pick-and-place", total=args.pairs)
+        for i in range(args.pairs):
+            rows.append(run_one(args.first_seed + i, args.view))
+            progress.advance(task)
+    n, k = len(rows), sum(r["success"] for r in rows)
+    low, high = wilson_interval(k, n)
+    result = {
+        "n": n,
+        "k": k,
+        "success_rate": k / n if n else 0.0,
+        "wilson95": [low, high],
+        "target": ">= 0.95",
+        "view": args.view,
+        "seeds": [args.first_seed, args.first_seed + args.pairs - 1],
+        "median_wall_s_per_episode": statistics.median(r["wall_s"] for r in rows),
+        "median_cpu_s_per_episode": statistics.median(r["cpu_s"] for r in rows),
+        "median_sim_s_per_episode": statistics.median(r["sim_s"] for r in rows),
+        "failures": [r for r in rows if not r["success"]],
+        "episodes": rows,
+    }
+    path = write_result("pick_place", result, "gymnasium-robotics")
+    print(f"success {k}/{n} = {k / n:.1%} (95% Wilson [{low:.1%}, {high:.1%}]; target >= 95%)")
+    print(f"median per episode: {result['median_wall_s_per_episode']:.2f} s wall, "
+          f"{result['median_cpu_s_per_episode']:.2f} s CPU, "
+          f"{result['median_sim_s_per_episode']:.1f} s simulated")
+    for r in result["failures"]:
+        print(f"  failed seed {r['seed']}: {r['src']} -> {r['dst']}: {r['reason']} {r['error']}")
+    print(f"-> {path}")
+
+
+if __name__ == "__main__":
+    main()

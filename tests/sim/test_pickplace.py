@@ -1,0 +1,128 @@
+"""Whole pick-and-place episodes, the success check, and the `pick-place` command."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from toolkit.errors import NametkError
+from toolkit.sim.catalog import default_catalog
+from toolkit.sim.pickplace import run_pick_place, run_scene_episode
+from toolkit.sim.pickplace_command import pick_place, scene_for
+from toolkit.sim.render import SceneRenderer
+from toolkit.sim.robot import SimRobot
+from toolkit.sim.scene import rebuild
+from toolkit.sim.skills import pick
+from toolkit.sim.success import SuccessConfig, check_success, settle_object
+
+
+def _episode(seed: int) -> tuple[Any, Any]:
+    catalog = default_catalog()
+    spec, src, dst = scene_for(seed, catalog, None, None)
+    _, outcome = run_scene_episode(spec, catalog, src_index=src, dst_index=dst)
+    return spec, outcome
+
+
+def test_seeded_pick_and_place_succeeds() -> None:
+    _, outcome = _episode(5)
+    assert outcome.error == ""
+    assert outcome.held_index == outcome.src_index
+    assert outcome.success, outcome.reason
+    assert outcome.stage == "done"
+    assert 0 < outcome.sim_s < 40
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [6, 8])
+def test_more_seeded_pick_and_places_succeed(seed: int) -> None:
+    _, outcome = _episode(seed)
+    assert outcome.success, (outcome.reason, outcome.error)
+
+
+def test_wrong_box_picks_the_wrong_object() -> None:
+    catalog = default_catalog()
+    spec, src, dst = scene_for(5, catalog, None, None)
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=False) as renderer:
+        frame = renderer.render_view("front")
+    decoy = next(b for b in frame.boxes if b.index not in (src, dst)
+                 and catalog[b.catalog_id].graspable and b.visible_fraction > 0.9)
+    dst_box = frame.box_of(dst)
+    assert dst_box is not None
+    start = world.data.xpos[world.instances[src].body_id].copy()
+    outcome = run_pick_place(world, frame, decoy.box_xyxy, dst_box.box_xyxy, src_index=src, dst_index=dst)
+    assert outcome.picked_label == decoy.index + 1
+    assert outcome.held_index == decoy.index
+    assert not outcome.success
+    assert "table" in outcome.reason
+    assert np.linalg.norm(world.data.xpos[world.instances[src].body_id] - start) < 0.01
+
+
+def test_lifting_and_putting_back_is_not_success() -> None:
+    catalog = default_catalog()
+    spec, src, dst = scene_for(5, catalog, None, None)
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=False) as renderer:
+        frame = renderer.render_view("front")
+    box = frame.box_of(src)
+    assert box is not None
+    robot = SimRobot(world)
+    robot.unpark()
+    grasp = pick(robot, box.box_xyxy, frame)
+    lifted_z = world.data.xpos[world.instances[src].body_id][2]
+    assert lifted_z > 0.05  # it really was lifted
+    x, y, z = grasp.position_m
+    robot.move_to((x, y, z + 0.01), robot.hand_yaw(), linear=True)
+    robot.open_gripper()
+    robot.move_to((x, y, 0.35), robot.hand_yaw(), linear=True)
+    robot.park()
+    settle_object(world, src, SuccessConfig())
+    verdict = check_success(world, src, dst)
+    assert not verdict.success
+    assert verdict.touches_table and not verdict.touches_robot
+    assert verdict.reason.startswith("the object rests on the table")
+
+
+def _reports_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """As the lead's cli.py does: toolkit errors become a message and exit code 1."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except NametkError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=1) from exc
+
+    return wrapper
+
+
+def _app() -> typer.Typer:
+    app = typer.Typer()
+    app.command("pick-place")(_reports_errors(pick_place))
+
+    @app.command("noop")
+    def _noop() -> None:  # a second command keeps typer from collapsing the app into one command
+        pass
+
+    return app
+
+
+def test_cli_rejects_an_unknown_object_id() -> None:
+    result = CliRunner().invoke(_app(), ["pick-place", "--seed", "1", "--src", "no_such_thing",
+                                         "--dst", "wooden_tray"])
+    assert result.exit_code == 1
+    assert "no_such_thing" in result.output
+
+
+def test_cli_rejects_a_source_that_cannot_be_grasped() -> None:
+    result = CliRunner().invoke(_app(), ["pick-place", "--seed", "1", "--src", "wooden_tray",
+                                         "--dst", "white_bowl"])
+    assert result.exit_code == 1
+    assert "'wooden_tray' is not graspable" in result.output

@@ -1,0 +1,154 @@
+"""One simulated pick-and-place episode, from perceived boxes to an outcome record.
+
+The robot starts parked, unparks, picks what the source box shows, places it
+where the destination box shows, parks again, and physics settles; then
+`success.check_success` judges the ground-truth pair. Boxes are pixel `xyxy`
+in the view `frame` they were perceived in (its depth, camera and label image
+are what the skills use).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from toolkit.errors import RobotError
+from toolkit.sim.catalog import Catalog
+from toolkit.sim.render import SceneRenderer, ViewFrame
+from toolkit.sim.robot import MotionConfig, SimRobot, StepHook
+from toolkit.sim.scene import SceneSpec, rebuild
+from toolkit.sim.skills import SkillConfig, pick, place
+from toolkit.sim.success import SuccessConfig, check_success, settle_object
+from toolkit.sim.world import World
+
+log = logging.getLogger(__name__)
+
+Box = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Skills, controller and success settings of an episode; max_sim_s bounds its simulated time."""
+
+    skills: SkillConfig = field(default_factory=SkillConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    success: SuccessConfig = field(default_factory=SuccessConfig)
+    max_sim_s: float = 40.0
+    park_after: bool = True
+
+
+@dataclass(frozen=True)
+class PickPlaceOutcome:
+    """What happened in one episode.
+
+    stage: the last stage reached ("pick", "place", "done"); picked_label /
+    placed_label: the segmentation labels the skills chose in their boxes;
+    held_index: the instance in the closed hand after the pick (ground
+    truth, None if none); sim_s: simulated seconds; wall_s / cpu_s: the
+    episode's wall-clock and process CPU time.
+    """
+
+    success: bool
+    reason: str
+    stage: str
+    src_index: int
+    dst_index: int
+    picked_label: int | None
+    placed_label: int | None
+    held_index: int | None
+    sim_s: float
+    wall_s: float
+    cpu_s: float
+    src_position_m: tuple[float, float, float] | None = None
+    error: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xyxy: Box, *,
+                   src_index: int, dst_index: int, labels: np.ndarray | None = None,
+                   config: EpisodeConfig | None = None, hook: StepHook | None = None) -> PickPlaceOutcome:
+    """Run one episode in `world` (mutated: physics steps). src/dst_index are the ground-truth
+    instances, used only by the success check. Robot errors end the episode as a failure."""
+    cfg = config or EpisodeConfig()
+    wall0, cpu0, sim0 = time.perf_counter(), time.process_time(), world.data.time
+    robot = SimRobot(world, motion=cfg.motion, hook=hook)
+    stage, picked, placed, held = "pick", None, None, None
+
+    def outcome(success: bool, reason: str, error: str = "",
+                position: tuple[float, float, float] | None = None) -> PickPlaceOutcome:
+        return PickPlaceOutcome(success=success, reason=reason, stage=stage, src_index=src_index,
+                                dst_index=dst_index, picked_label=picked, placed_label=placed,
+                                held_index=held, sim_s=world.data.time - sim0,
+                                wall_s=time.perf_counter() - wall0, cpu_s=time.process_time() - cpu0,
+                                src_position_m=position, error=error)
+
+    try:
+        robot.unpark()
+        grasp = pick(robot, src_box_xyxy, frame, labels, config=cfg.skills)
+        picked, held = grasp.label, held_instance(world, robot)
+        _check_time(world, sim0, cfg.max_sim_s, "the pick")
+        stage = "place"
+        placement = place(robot, dst_box_xyxy, frame, grasp, labels, config=cfg.skills)
+        placed = placement.label
+        if cfg.park_after:
+            robot.park()
+        _check_time(world, sim0, cfg.max_sim_s, "the place")
+    except RobotError as exc:
+        log.info("episode failed at %s: %s", stage, exc)
+        settle_object(world, src_index, cfg.success)
+        return outcome(False, f"robot error during {stage}", error=str(exc))
+    stage = "done"
+    settle_object(world, src_index, cfg.success)
+    verdict = check_success(world, src_index, dst_index, cfg.success)
+    return outcome(verdict.success, verdict.reason, position=verdict.src_position_m)
+
+
+def _check_time(world: World, sim0: float, max_sim_s: float, what: str) -> None:
+    if world.data.time - sim0 > max_sim_s:
+        raise RobotError(f"the episode exceeded its {max_sim_s:.0f} s time limit after {what}")
+
+
+def held_instance(world: World, robot: SimRobot) -> int | None:
+    """The object instance the robot's hand touches most (by contact count), if any."""
+    robot_geoms = set(robot.robot_geoms().tolist())
+    by_body = {inst.body_id: inst.index for inst in world.instances}
+    counts: dict[int, int] = {}
+    model, data = world.model, world.data
+    for c in data.contact[: data.ncon]:
+        g1, g2 = int(c.geom1), int(c.geom2)
+        for mine, other in ((g1, g2), (g2, g1)):
+            body = int(model.geom_bodyid[other])
+            if mine in robot_geoms and body in by_body:
+                counts[by_body[body]] = counts.get(by_body[body], 0) + 1
+    return max(counts, key=lambda k: counts[k]) if counts else None
+
+
+def run_scene_episode(spec: SceneSpec, catalog: Catalog, *, src_index: int, dst_index: int,
+                      view: str = "front", config: EpisodeConfig | None = None,
+                      hook_factory: Callable[[World], StepHook] | None = None,
+                      ) -> tuple[World, PickPlaceOutcome]:
+    """Rebuild `spec`, render `view`, take the ground-truth boxes of src/dst from it (standing in for
+    perception) and run the episode. Raises RobotError if src or dst is not visible in that view.
+
+    `hook_factory(world)`, if given, returns the StepHook for the episode (e.g. a video writer's).
+    """
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=False) as renderer:
+        frame = renderer.render_view(view)
+    boxes = {}
+    for role, index in (("src", src_index), ("dst", dst_index)):
+        box = frame.box_of(index)
+        if box is None:
+            raise RobotError(f"the {role} object {index} ({spec.objects[index].catalog_id}) is not visible "
+                             f"in the {view!r} view")
+        boxes[role] = box.box_xyxy
+    hook = hook_factory(world) if hook_factory is not None else None
+    return world, run_pick_place(world, frame, boxes["src"], boxes["dst"], src_index=src_index,
+                                 dst_index=dst_index, config=config, hook=hook)
