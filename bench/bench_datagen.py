@@ -32,9 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
-
-import mujoco  # isort: skip
-
+from bench.bench_render import bare_loop
 from bench.machine import write_result
 from toolkit.dataset.config import DatagenConfig
 from toolkit.dataset.generate import SceneTask, run_scene_task, scene_tasks
@@ -55,19 +53,7 @@ def bare_render(task: SceneTask) -> tuple[float, float]:
     )
     t1 = time.perf_counter()
     world = rebuild(spec, catalog)
-    renderer = mujoco.Renderer(world.model, task.render.height, task.render.width)
-    try:
-        for view in task.render.views:
-            renderer.update_scene(world.data, camera=view)
-            renderer.render()
-            renderer.enable_depth_rendering()
-            renderer.render()
-            renderer.disable_depth_rendering()
-            renderer.enable_segmentation_rendering()
-            renderer.render()
-            renderer.disable_segmentation_rendering()
-    finally:
-        renderer.close()
+    bare_loop(world, views=task.render.views, width=task.render.width, height=task.render.height)
     return t1 - t0, time.perf_counter() - t1
 
 

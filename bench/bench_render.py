@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 
@@ -28,11 +28,14 @@ from toolkit.sim.scene import EVAL_OBJECT_RANGE, rebuild, sample_scene
 from toolkit.sim.world import World
 
 
-def bare_loop(world: World) -> None:
-    renderer = mujoco.Renderer(world.model, 480, 640)
+def bare_loop(
+    world: World, *, views: Sequence[str] | None = None, width: int = 640, height: int = 480
+) -> None:
+    """RGB + depth + segmentation of each view with a plain mujoco.Renderer (the baseline)."""
+    renderer = mujoco.Renderer(world.model, height, width)
     try:
-        for cam in world.cameras:
-            renderer.update_scene(world.data, camera=cam.name)
+        for view in views if views is not None else [c.name for c in world.cameras]:
+            renderer.update_scene(world.data, camera=view)
             renderer.render()
             renderer.enable_depth_rendering()
             renderer.render()
