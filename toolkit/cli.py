@@ -80,13 +80,15 @@ def _demo(
     out: str = typer.Option("out/demo", help="Where the demo writes its files."),
     seed: int = typer.Option(0, help="Scene seed."),
 ) -> None:
-    """Run the main job on the small embedded default: a 7-object scene, its 4 views.
+    """Run the main job on the small embedded default: a 7-object scene with its 4 views, then one
+    filmed pick-and-place in a 6-8-object scene.
 
     Example: nametk demo --out out/demo
     """
     from pathlib import Path
 
     sim_commands.scene(out=Path(out) / "scene", seed=seed, objects=7, include=None, robot=True)
+    pickplace_command.pick_place(seed=seed, src=None, dst=None, video=Path(out) / "pick_place.mp4", view=None)
 
 
 _command(app, "demo", _demo)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import make_sample
 
+from tests.model.conftest import make_sample
 from toolkit.errors import ModelError
 from toolkit.model.config import IMDETRConfig, TrainConfig
 from toolkit.model.features import FeatureCache, compute_image_features

@@ -12,13 +12,14 @@ import typer
 from typer.testing import CliRunner
 
 from toolkit.errors import NametkError
+from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.catalog import default_catalog
-from toolkit.sim.pickplace import run_pick_place, run_scene_episode
+from toolkit.sim.pickplace import best_view, run_pick_place, run_scene_episode
 from toolkit.sim.pickplace_command import pick_place, scene_for
 from toolkit.sim.render import SceneRenderer
 from toolkit.sim.robot import SimRobot
 from toolkit.sim.scene import rebuild
-from toolkit.sim.skills import pick
+from toolkit.sim.skills import pick, target_points
 from toolkit.sim.success import SuccessConfig, check_success, settle_object
 
 
@@ -126,3 +127,31 @@ def test_cli_rejects_a_source_that_cannot_be_grasped() -> None:
                                          "--dst", "white_bowl"])
     assert result.exit_code == 1
     assert "'wooden_tray' is not graspable" in result.output
+
+
+def test_box_label_is_the_boxed_object_not_a_nearer_occluder() -> None:
+    # Seed 5017, front view: the water bottle in front covers most of the ketchup bottle's box, but
+    # spills out of it; the ketchup bottle fills the box edge to edge.
+    catalog = default_catalog()
+    spec, src, _ = scene_for(5017, catalog, None, None)
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=False) as renderer:
+        frame = renderer.render_view("front")
+    box = frame.box_of(src)
+    assert box is not None
+    assert target_points(box.box_xyxy, frame).label == src + 1
+
+
+def test_best_view_shows_both_objects_better_than_a_poor_forced_view() -> None:
+    # Seed 5049: the marker pen is nearly hidden in the front view (12 px).
+    catalog = default_catalog()
+    spec, src, dst = scene_for(5049, catalog, None, None)
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=True) as renderer:
+        frames = renderer.render_views(VIEW_NAMES)
+    chosen = best_view(frames, src, dst)
+    front = next(f for f in frames if f.view == "front")
+    pen_front, pen_best = front.box_of(src), chosen.box_of(src)
+    assert chosen.view != "front"
+    assert pen_best is not None and pen_best.visible_px >= 20
+    assert pen_front is None or pen_front.visible_px < pen_best.visible_px

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from toolkit.errors import RobotError
+from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import SceneRenderer, ViewFrame
 from toolkit.sim.robot import MotionConfig, SimRobot, StepHook
@@ -50,7 +51,7 @@ class PickPlaceOutcome:
     placed_label: the segmentation labels the skills chose in their boxes;
     held_index: the instance in the closed hand after the pick (ground
     truth, None if none); sim_s: simulated seconds; wall_s / cpu_s: the
-    episode's wall-clock and process CPU time.
+    episode's wall-clock and process CPU time; view: the camera the boxes came from.
     """
 
     success: bool
@@ -66,6 +67,7 @@ class PickPlaceOutcome:
     cpu_s: float
     src_position_m: tuple[float, float, float] | None = None
     error: str = ""
+    view: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -87,7 +89,7 @@ def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xy
                                 dst_index=dst_index, picked_label=picked, placed_label=placed,
                                 held_index=held, sim_s=world.data.time - sim0,
                                 wall_s=time.perf_counter() - wall0, cpu_s=time.process_time() - cpu0,
-                                src_position_m=position, error=error)
+                                src_position_m=position, error=error, view=frame.view)
 
     try:
         robot.unpark()
@@ -130,25 +132,58 @@ def held_instance(world: World, robot: SimRobot) -> int | None:
     return max(counts, key=lambda k: counts[k]) if counts else None
 
 
-def run_scene_episode(spec: SceneSpec, catalog: Catalog, *, src_index: int, dst_index: int,
-                      view: str = "front", config: EpisodeConfig | None = None,
-                      hook_factory: Callable[[World], StepHook] | None = None,
-                      ) -> tuple[World, PickPlaceOutcome]:
-    """Rebuild `spec`, render `view`, take the ground-truth boxes of src/dst from it (standing in for
-    perception) and run the episode. Raises RobotError if src or dst is not visible in that view.
+def best_view(frames: Sequence[ViewFrame], src_index: int, dst_index: int) -> ViewFrame:
+    """The frame in which the worse-seen of src and dst is seen best.
 
-    `hook_factory(world)`, if given, returns the StepHook for the episode (e.g. a video writer's).
+    Score of a view: min over src and dst of visible_px x visible_fraction
+    (pixels of the object in view, times the share of it not hidden by others;
+    0 when the object is not in view). The smaller of the two decides because
+    both boxes must give the skills enough unoccluded points; ties go to the
+    earlier frame. Raises RobotError when no frame shows both.
+    """
+    def score(frame: ViewFrame) -> float:
+        seen = []
+        for index in (src_index, dst_index):
+            box = frame.box_of(index)
+            seen.append(0.0 if box is None else box.visible_px * box.visible_fraction)
+        return min(seen)
+
+    if not frames:
+        raise RobotError("no camera frame to choose a view from")
+    scores = [score(f) for f in frames]
+    best = int(np.argmax(scores))
+    if scores[best] <= 0:
+        raise RobotError(f"no view shows both the src object {src_index} and the dst object {dst_index}")
+    log.info("view %s (score %.0f px) of %s", frames[best].view, scores[best],
+             ", ".join(f"{f.view} {s:.0f}" for f, s in zip(frames, scores, strict=True)))
+    return frames[best]
+
+
+def run_scene_episode(spec: SceneSpec, catalog: Catalog, *, src_index: int, dst_index: int,
+                      view: str | None = None, config: EpisodeConfig | None = None,
+                      hook_factory: Callable[[World, str], StepHook] | None = None,
+                      ) -> tuple[World, PickPlaceOutcome]:
+    """Rebuild `spec`, render the view, take the ground-truth boxes of src/dst from it (standing in for
+    perception) and run the episode. `view` None renders all four cameras and uses `best_view`'s
+    choice; a view name forces that one. Raises RobotError if src or dst is not visible in it.
+
+    `hook_factory(world, view)`, if given, returns the StepHook for the episode (e.g. a video writer's
+    of the view used).
     """
     world = rebuild(spec, catalog)
-    with SceneRenderer(world, amodal=False) as renderer:
-        frame = renderer.render_view(view)
+    if view is None:
+        with SceneRenderer(world, amodal=True) as renderer:
+            frame = best_view(renderer.render_views(VIEW_NAMES), src_index, dst_index)
+    else:
+        with SceneRenderer(world, amodal=False) as renderer:
+            frame = renderer.render_view(view)
     boxes = {}
     for role, index in (("src", src_index), ("dst", dst_index)):
         box = frame.box_of(index)
         if box is None:
             raise RobotError(f"the {role} object {index} ({spec.objects[index].catalog_id}) is not visible "
-                             f"in the {view!r} view")
+                             f"in the {frame.view!r} view")
         boxes[role] = box.box_xyxy
-    hook = hook_factory(world) if hook_factory is not None else None
+    hook = hook_factory(world, frame.view) if hook_factory is not None else None
     return world, run_pick_place(world, frame, boxes["src"], boxes["dst"], src_index=src_index,
                                  dst_index=dst_index, config=config, hook=hook)

@@ -8,18 +8,24 @@ from __future__ import annotations
 
 from pathlib import Path
 from types import TracebackType
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
 from toolkit.errors import RobotError, SceneError
-from toolkit.sim.cameras import VIEW_NAMES
-from toolkit.sim.catalog import Catalog, default_catalog
-from toolkit.sim.pickplace import PickPlaceOutcome, run_scene_episode
-from toolkit.sim.robot import JointState, StepHook
-from toolkit.sim.scene import EVAL_OBJECT_RANGE, SceneSpec, sample_scene
-from toolkit.sim.world import World
+
+# Only for annotations: `nametk --help` must not load numpy's simulation stack, mujoco or cv2.
+if TYPE_CHECKING:
+    import numpy as np
+
+    from toolkit.sim.catalog import Catalog
+    from toolkit.sim.pickplace import PickPlaceOutcome
+    from toolkit.sim.robot import JointState, StepHook
+    from toolkit.sim.scene import SceneSpec
+    from toolkit.sim.world import World
+
+# Kept here (not imported from cameras.py) so the option's help text costs no import.
+VIEW_CHOICES = ("front", "back", "left", "right")
 
 VIDEO_SIZE = (320, 240)
 # MotionConfig.hook_every_steps (20) x timestep (2 ms): one frame per 40 ms of simulated time.
@@ -43,6 +49,10 @@ def scene_for(seed: int, catalog: Catalog, src_id: str | None,
     with their instance indices. Raises UnknownObjectError / RobotError / SceneError on bad input."""
     if (src_id is None) != (dst_id is None):
         raise SceneError("give both --src and --dst, or neither")
+    import numpy as np
+
+    from toolkit.sim.scene import EVAL_OBJECT_RANGE, sample_scene
+
     if src_id is None or dst_id is None:
         src_id, dst_id = choose_pair(catalog, np.random.default_rng([seed, 1]))
     src_obj, _ = catalog[src_id], catalog[dst_id]  # unknown ids raise UnknownObjectError
@@ -106,7 +116,9 @@ def pick_place(
     src: Annotated[str | None, typer.Option(help="Catalog id of the object to pick (with --dst).")] = None,
     dst: Annotated[str | None, typer.Option(help="Catalog id of the destination (with --src).")] = None,
     video: Annotated[Path | None, typer.Option(help="Write an mp4 of the episode here.")] = None,
-    view: Annotated[str, typer.Option(help=f"Camera view: {', '.join(VIEW_NAMES)}.")] = "front",
+    view: Annotated[str | None, typer.Option(
+        help=f"Force the camera view the boxes come from ({', '.join(VIEW_CHOICES)}); default: the view "
+             "where the worse-seen of src and dst is seen best.")] = None,
 ) -> None:
     """Run one scripted pick-and-place in a seeded scene, given ground-truth boxes of src and dst.
 
@@ -115,15 +127,19 @@ def pick_place(
 
     Example: nametk sim pick-place --seed 3 --src cola_can --dst wooden_tray --video out/pp.mp4
     """
-    if view not in VIEW_NAMES:
-        raise SceneError(f"unknown view {view!r}; choose one of {', '.join(VIEW_NAMES)}")
+    if view is not None and view not in VIEW_CHOICES:
+        raise SceneError(f"unknown view {view!r}; choose one of {', '.join(VIEW_CHOICES)}")
+    import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
+    from toolkit.sim.catalog import default_catalog
+    from toolkit.sim.pickplace import run_scene_episode
+
     catalog = default_catalog()
     spec, src_index, dst_index = scene_for(seed, catalog, src, dst)
     videos: list[EpisodeVideo] = []
 
-    def make_hook(world: World) -> StepHook:
+    def make_hook(world: World, used_view: str) -> StepHook:
         assert video is not None
-        videos.append(EpisodeVideo(video, world, view))
+        videos.append(EpisodeVideo(video, world, used_view))
         return videos[-1].hook
 
     try:
@@ -132,14 +148,15 @@ def pick_place(
     finally:
         for v in videos:
             v.close()
-    _print_outcome(spec, outcome, video if videos else None)
+    _print_outcome(spec, outcome, outcome.view, video if videos else None)
 
 
-def _print_outcome(spec: SceneSpec, outcome: PickPlaceOutcome, video: Path | None) -> None:
+def _print_outcome(spec: SceneSpec, outcome: PickPlaceOutcome, view: str, video: Path | None) -> None:
     ids = spec.catalog_ids
     verdict = "success" if outcome.success else "failure"
     color = typer.colors.GREEN if outcome.success else typer.colors.YELLOW
     typer.echo(f"scene seed {spec.seed}: {', '.join(ids)}")
+    typer.echo(f"view: {view}")
     typer.echo(f"pick {ids[outcome.src_index]} (#{outcome.src_index}) -> place on/in "
                f"{ids[outcome.dst_index]} (#{outcome.dst_index})")
     typer.secho(f"{verdict}: {outcome.reason}" + (f" ({outcome.error})" if outcome.error else ""), fg=color)

@@ -15,6 +15,7 @@ closing (y) axis about world z, for a hand pointing straight down.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,7 +30,11 @@ from toolkit.sim.panda import END_EFFECTOR_SITE, FINGER_JOINTS, JOINT_NAMES
 from toolkit.sim.render import SceneRenderer, ViewFrame
 from toolkit.sim.world import ROBOT_LABEL, ROBOT_PARK_QPOS, ROBOT_PREFIX, World
 
+log = logging.getLogger(__name__)
+
 ARM_DOF = len(JOINT_NAMES)
+# How far a joint-space motion's hand may sag below both its ends before a straight line replaces it.
+MAX_DIP_M = 0.03
 MAX_OPENING_M = 0.08
 # A comfortable configuration above the workspace, hand down: the IK's null-space goal.
 READY_QPOS = (0.0, -0.2, 0.0, -2.26, 0.0, 0.47, -0.785)
@@ -263,21 +268,57 @@ class SimRobot:
         `linear` follows a straight line in space (IK waypoints every
         `linear_step_m`, at most `linear_speed_m_s`); otherwise the motion is
         interpolated in joint space.
+
+        A joint-space motion whose hand would dip more than `MAX_DIP_M` below
+        both its start and its goal (an elbow swinging through, far from the
+        base) is replaced by the straight line, which never sweeps low
+        through the neighbours of a far target; when that line has no IK
+        solution either, RobotError (a caller can try a lower height).
         """
         target = np.asarray(position_m, dtype=np.float64)
         if not linear:
-            self.move_joints(self.solve_top_down(target, yaw_rad))
+            q_goal = self.solve_top_down(target, yaw_rad)
+            start, _ = self.hand_pose()
+            if self._lowest_site_z(q_goal) >= min(start[2], target[2]) - MAX_DIP_M:
+                self.move_joints(q_goal)
+                return
+            log.debug("joint path to (%.3f, %.3f, %.3f) dips low: moving in a straight line", *target)
+            try:
+                self._move_linear(target, yaw_rad, turn=True)
+            except RobotError as exc:
+                x, y, z = target
+                raise RobotError(f"no safe path to ({x:.3f}, {y:.3f}, {z:.3f}) m: the joint-space one sweeps "
+                                 f"the hand low and the straight one has no IK solution ({exc})") from exc
             return
+        self._move_linear(target, yaw_rad, turn=False)
+
+    def _move_linear(self, target: np.ndarray, yaw_rad: float, *, turn: bool) -> None:
+        """Straight line to `target`; with `turn` the yaw turns gradually along it (else it is set
+        at the first waypoint)."""
         start, _ = self.hand_pose()
         length = float(np.linalg.norm(target - start))
         n = max(1, math.ceil(length / self.motion.linear_step_m))
         q = self.world.data.qpos[self._qadr[:ARM_DOF]].copy()
-        rotation = top_down_rotation(self._nearest_equivalent_yaw(yaw_rad))
+        yaw0 = self.hand_yaw()
+        yaw1 = self._nearest_equivalent_yaw(yaw_rad)
         path = [q]
         for k in range(1, n + 1):
-            q = self.solve_ik(start + (target - start) * k / n, rotation, q)
+            yaw = yaw0 + wrap_angle(yaw1 - yaw0) * k / n if turn else yaw1
+            q = self.solve_ik(start + (target - start) * k / n, top_down_rotation(yaw), q)
             path.append(q)
         self.follow(np.asarray(path), min_duration_s=1.5 * length / self.motion.linear_speed_m_s)
+
+    def _lowest_site_z(self, q_goal: np.ndarray, samples: int = 12) -> float:
+        """The lowest height (m) of the end-effector site along the joint-space line to `q_goal` (7,)."""
+        model, d = self.world.model, self._scratch
+        d.qpos[:] = self.world.data.qpos
+        q0 = self.world.data.qpos[self._qadr[:ARM_DOF]].copy()
+        lowest = math.inf
+        for s in np.linspace(0.0, 1.0, samples + 1)[1:]:
+            d.qpos[self._qadr[:ARM_DOF]] = q0 + (q_goal - q0) * s
+            mujoco.mj_kinematics(model, d)
+            lowest = min(lowest, float(d.site_xpos[self._site][2]))
+        return lowest
 
     def _nearest_equivalent_yaw(self, yaw_rad: float) -> float:
         current = self.hand_yaw()

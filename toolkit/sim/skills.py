@@ -36,6 +36,14 @@ log = logging.getLogger(__name__)
 SITE_ABOVE_FINGERTIPS_M = 0.05
 # Finger pads' thickness on each side of the opening.
 FINGER_THICKNESS_M = 0.012
+# The hand (palm) around the site, in the site frame: its underside's height above the site, half its
+# length along the closing axis and half its width across (Panda hand collision box, with a margin).
+HAND_ABOVE_SITE_M = 0.03
+HAND_HALF_LENGTH_M = 0.11
+HAND_HALF_WIDTH_M = 0.045
+# Gap kept between the hand's underside and a neighbour's top; least height of object between the pads.
+HAND_CLEARANCE_M = 0.01
+MIN_GRIP_OVERLAP_M = 0.025
 # Points this close to an object's top form its "cap", whose extent gives the grasp centre.
 TOP_BAND_M = 0.012
 IGNORED_LABELS = (0, ROBOT_LABEL)
@@ -134,8 +142,7 @@ def target_points(box_xyxy: tuple[float, float, float, float], frame: ViewFrame,
     valid = (frame.depth_m[r0:r1, c0:c1] > 0) & ~np.isin(crop, IGNORED_LABELS)
     if not valid.any():
         raise RobotError(f"box {_fmt_box(box_xyxy)} in view {frame.view!r} contains no object pixels")
-    values, counts = np.unique(crop[valid], return_counts=True)
-    label = int(values[np.argmax(counts)])
+    label = _box_label(seg, crop[valid], box_xyxy, min_points=min_points)
     keep = valid & (crop == label)
     # Back-project the box only: the full image is 300k points.
     depth = np.where(keep, frame.depth_m[r0:r1, c0:c1], 0.0)
@@ -147,6 +154,36 @@ def target_points(box_xyxy: tuple[float, float, float, float], frame: ViewFrame,
         raise RobotError(f"box {_fmt_box(box_xyxy)} in view {frame.view!r} holds only {len(pts)} object "
                          f"pixels (label {label}), fewer than {min_points}")
     return TargetPoints(label=label, points_m=pts, pixel_count=int(keep.sum()))
+
+
+def _box_label(seg: np.ndarray, labels_in_box: np.ndarray, box_xyxy: tuple[float, float, float, float],
+               *, min_points: int) -> int:
+    """The label a box (pixels xyxy) was drawn around: of the labels with at least `min_points` pixels
+    inside it, the one whose whole-image pixel bounds overlap the box best (IoU), ties to the most pixels.
+
+    A box is tight on its object's visible pixels, so the object it was drawn
+    for fills it edge to edge; a nearer object that occludes most of it covers
+    more of the box but spills out of it. With no label that large, the most
+    frequent one.
+    """
+    values, counts = np.unique(labels_in_box, return_counts=True)
+    best, best_key = int(values[np.argmax(counts)]), (-1.0, 0)
+    for value, count in zip(values.tolist(), counts.tolist(), strict=True):
+        if count < min_points:
+            continue
+        rows, cols = np.nonzero(seg == value)
+        bounds = (float(cols.min()), float(rows.min()), float(cols.max() + 1), float(rows.max() + 1))
+        key = (round(_iou(bounds, box_xyxy), 2), count)
+        if key > best_key:
+            best, best_key = int(value), key
+    return best
+
+
+def _iou(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h
+    return w * h / union if union > 0 else 0.0
 
 
 def _fmt_box(box: tuple[float, float, float, float]) -> str:
@@ -180,7 +217,8 @@ def extent_of(points_m: np.ndarray, *, axis_rad: float | None = None, low_pct: f
                   major_m=float(a1 - a0), minor_m=float(b1 - b0), top_z_m=float(z1), bottom_z_m=float(z0))
 
 
-def plan_grasp(points_m: np.ndarray, config: SkillConfig, *, view_dir_xy: np.ndarray | None = None) -> Grasp:
+def plan_grasp(points_m: np.ndarray, config: SkillConfig, *, view_dir_xy: np.ndarray | None = None,
+               obstacles_m: np.ndarray | None = None) -> Grasp:
     """A top-down grasp of the object whose points (N, 3) are given (world frame).
 
     Fingertip height: `grasp_depth_m` below the top (the palm just clears
@@ -213,20 +251,55 @@ def plan_grasp(points_m: np.ndarray, config: SkillConfig, *, view_dir_xy: np.nda
                 if view_dir_xy is not None:
                     center = _far_side_corrected(body, center, view_dir_xy)
     yaw = axes.major_axis_rad + math.pi / 2
-    closing = np.array([math.cos(yaw), math.sin(yaw)])
-    across = (band[:, :2] - center) @ closing
-    lo, hi = np.percentile(across, [1.0, 99.0])
-    width = float(hi - lo)
+    width = _width_across(band, center, yaw)
     if width > MAX_OPENING_M:
         raise RobotError(f"the object is {width * 100:.1f} cm across its narrow side: wider than the "
                          f"gripper's {MAX_OPENING_M * 100:.0f} cm opening")
-    opening = min(MAX_OPENING_M, width + config.opening_margin_m)
     site_z = tip_z + SITE_ABOVE_FINGERTIPS_M
+    if obstacles_m is not None and len(obstacles_m):
+        yaw, width, site_z = _clear_of_neighbours(band, center, yaw, width, site_z, top, obstacles_m)
+    opening = min(MAX_OPENING_M, width + config.opening_margin_m)
     full = extent_of(points_m)
     ext = Extent((float(center[0]), float(center[1])), axes.major_axis_rad, full.major_m, full.minor_m, top,
                  config.support_z_m)
     return Grasp(position_m=(float(center[0]), float(center[1]), site_z), yaw_rad=yaw, opening_m=opening,
                  extent=ext, hang_m=site_z - config.support_z_m)
+
+
+def _width_across(points_m: np.ndarray, center: np.ndarray, yaw: float) -> float:
+    """Robust (1-99 percentile) width (m) of points (N, 3) along the closing axis at `yaw`."""
+    across = (points_m[:, :2] - center) @ np.array([math.cos(yaw), math.sin(yaw)])
+    lo, hi = np.percentile(across, [1.0, 99.0])
+    return float(hi - lo)
+
+
+def _under_hand_z(obstacles_m: np.ndarray, center: np.ndarray, yaw: float) -> float:
+    """Top (m) of the obstacle points (M, 3) under the hand's footprint at `center`, `yaw`; -inf if none."""
+    rel = obstacles_m[:, :2] - center
+    along = rel @ np.array([math.cos(yaw), math.sin(yaw)])
+    side = rel @ np.array([-math.sin(yaw), math.cos(yaw)])
+    under = (np.abs(along) <= HAND_HALF_LENGTH_M) & (np.abs(side) <= HAND_HALF_WIDTH_M)
+    return float(np.percentile(obstacles_m[under, 2], 99.0)) if np.count_nonzero(under) >= 5 else -math.inf
+
+
+def _clear_of_neighbours(band: np.ndarray, center: np.ndarray, yaw: float, width: float, site_z: float,
+                         top: float, obstacles_m: np.ndarray) -> tuple[float, float, float]:
+    """(yaw, width, site z) of a grasp whose hand passes above or beside the neighbours' points."""
+    options = [(yaw, width)]
+    turned = yaw + math.pi / 2
+    turned_width = _width_across(band, center, turned)
+    if turned_width + FINGER_THICKNESS_M <= MAX_OPENING_M:
+        options.append((turned, turned_width))
+    # A neighbour 1 cm lower under the hand is not worth turning the grasp off the narrow axis.
+    scored = [(_under_hand_z(obstacles_m, center, y) - (0.0 if i == 0 else 0.01), y, w)
+              for i, (y, w) in enumerate(options)]
+    under_z, yaw, width = min(scored, key=lambda t: t[0])
+    needed = under_z + HAND_CLEARANCE_M - HAND_ABOVE_SITE_M
+    highest = top - MIN_GRIP_OVERLAP_M + SITE_ABOVE_FINGERTIPS_M
+    if needed > site_z:
+        log.info("grasp raised %.3f m to clear a neighbour under the hand", min(needed, highest) - site_z)
+        site_z = max(site_z, min(needed, highest))
+    return yaw, width, site_z
 
 
 def narrowest_direction(points_m: np.ndarray, *, step_rad: float = math.pi / 36) -> float:
@@ -292,7 +365,8 @@ def pick(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: ViewF
     """
     cfg = config or SkillConfig()
     target = target_points(box_xyxy, frame, labels, min_points=cfg.min_points)
-    grasp = plan_grasp(target.points_m, cfg, view_dir_xy=frame.world_from_camera[:2, 2])
+    grasp = plan_grasp(target.points_m, cfg, view_dir_xy=frame.world_from_camera[:2, 2],
+                       obstacles_m=other_points(frame, target.label, labels))
     # Carry the object with its bottom above everything seen on the table.
     travel_z = max(cfg.carry_z_m, scene_top_z(frame, labels) + grasp.hang_m + cfg.place_clearance_m)
     grasp = replace(grasp, label=target.label, travel_z_m=travel_z)
@@ -313,6 +387,16 @@ def pick(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: ViewF
     except RobotError:
         robot.move_to((x, y, travel), robot.hand_yaw(), linear=True)
     return grasp
+
+
+def other_points(frame: ViewFrame, label: int, labels: np.ndarray | None = None) -> np.ndarray:
+    """World points (M, 3) of every labelled pixel of the view but `label`'s (robot excluded)."""
+    seg = frame.instance_mask if labels is None else labels
+    keep = (frame.depth_m > 0) & ~np.isin(seg, IGNORED_LABELS) & (seg != label)
+    if not keep.any():
+        return np.zeros((0, 3))
+    pts = backproject(np.where(keep, frame.depth_m, 0.0), frame.intrinsics, frame.world_from_camera)[keep]
+    return pts[np.isfinite(pts).all(axis=1)]
 
 
 def scene_top_z(frame: ViewFrame, labels: np.ndarray | None = None) -> float:
