@@ -67,3 +67,17 @@ def test_resume_continues_from_checkpoint(
     assert second["history"][0] == first["history"][0]
     state = json.loads((tmp_path / "checkpoint" / "train_state.json").read_text())
     assert state["state"]["epoch"] == 2
+
+
+def test_stop_after_ends_early_on_the_full_schedule_and_resumes(
+    tmp_path: Path,
+    sample_factory: Callable[[int, int], list[GroundingSample]],
+    tiny_train_config: TrainConfig,
+) -> None:
+    samples = sample_factory(6, 1)
+    config = dataclasses.replace(tiny_train_config, epochs=3)
+    first = train_imdetr(samples, samples[:3], config, tmp_path, seed=3, progress=False, stop_after_epochs=1)
+    assert first["epochs_run"] == 1
+    resumed = train_imdetr(samples, samples[:3], config, tmp_path, seed=3, progress=False, resume=True)
+    assert resumed["epochs_run"] == 3
+    assert resumed["history"][0] == first["history"][0]

@@ -24,6 +24,9 @@ def imdetr(
     precision: Annotated[str, typer.Option(help="auto | bf16 | fp32")] = "auto",
     cache_dir: Annotated[Path | None, typer.Option(help="persist frozen features here")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue from OUT/checkpoint")] = False,
+    stop_after: Annotated[
+        int | None, typer.Option(min=1, help="end after this many epochs of the --epochs schedule")
+    ] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Train I-MDETR on a grounding dataset.
@@ -46,7 +49,9 @@ def imdetr(
             cache_dir=None if cache_dir is None else str(cache_dir),
         )
         train, val = load_grounding_samples(data)
-        metrics = train_imdetr(train, val, config, out, seed=seed, progress=progress, resume=resume)
+        metrics = train_imdetr(
+            train, val, config, out, seed=seed, progress=progress, resume=resume, stop_after_epochs=stop_after
+        )
     except NametkError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from exc

@@ -189,6 +189,7 @@ def train_imdetr(
     seed: int,
     progress: bool = True,
     resume: bool = False,
+    stop_after_epochs: int | None = None,
 ) -> dict[str, Any]:
     """Train I-MDETR and validate each epoch; see the module docstring for the output folder.
 
@@ -198,7 +199,9 @@ def train_imdetr(
     "history": [per-epoch dicts with losses, val metrics, samples_per_s],
     "precision": "bf16" | "fp32", "epochs_run": int}.
     ``resume`` continues from ``out_dir/checkpoint`` when it exists (the
-    config saved there must equal ``config``).
+    config saved there must equal ``config``). ``stop_after_epochs`` ends the
+    run after that many epochs of the ``config.epochs`` schedule (the learning
+    rate follows the full schedule), e.g. to fit a time box; resume later.
     """
     out_dir = Path(out_dir)
     with _torch_threads(config.num_threads):
@@ -236,6 +239,7 @@ def train_imdetr(
                 state=state,
                 precision=precision,
                 bar=bar,
+                stop_after_epochs=stop_after_epochs,
             )
     history = state["history"]
     metrics = {
@@ -274,10 +278,12 @@ def _run_epochs(
     state: dict[str, Any],
     precision: str,
     bar: Any,
+    stop_after_epochs: int | None = None,
 ) -> None:
     targets = _targets(model, train_items)
     total_steps = math.ceil(len(train_items) / config.batch_size) * config.epochs
-    for epoch in range(state["epoch"], config.epochs):
+    last = config.epochs if stop_after_epochs is None else min(config.epochs, stop_after_epochs)
+    for epoch in range(state["epoch"], last):
         record = _run_epoch(
             model,
             optimizer,
