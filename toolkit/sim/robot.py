@@ -95,8 +95,9 @@ class MotionConfig:
     shortest motion; settle_s: extra time allowed to converge after a motion's
     last target; tolerance_rad: joint error counted as arrived; linear_step_m
     and linear_speed_m_s: spacing of IK waypoints and top speed of
-    straight-line moves; gripper_s: time to open or close; hook_every_steps:
-    physics steps between StepHook calls.
+    straight-line moves; gripper_s: time to open or close; noslip_iterations:
+    the least MuJoCo noslip-solver iterations the world is given (see
+    `SimRobot`); hook_every_steps: physics steps between StepHook calls.
     """
 
     speed_rad_s: float = 1.6
@@ -106,6 +107,7 @@ class MotionConfig:
     linear_step_m: float = 0.01
     linear_speed_m_s: float = 0.15
     gripper_s: float = 0.5
+    noslip_iterations: int = 10
     hook_every_steps: int = 20
 
 
@@ -138,6 +140,8 @@ class SimRobot:
 
     `hook` is called every `motion.hook_every_steps` physics steps while the
     robot moves (a recorder samples joint states, a video writer renders).
+    Creating one raises the world model's `opt.noslip_iterations` to at least
+    `motion.noslip_iterations` (the world's physics changes from then on).
     """
 
     def __init__(self, world: World, *, motion: MotionConfig | None = None, ik: IkConfig | None = None,
@@ -161,6 +165,9 @@ class SimRobot:
         self._scratch = mujoco.MjData(model)
         self._steps = 0
         self._finger_target = float(world.data.ctrl[self._act[ARM_DOF]])
+        # MuJoCo's soft contacts let a gripped object creep down the finger pads under its own weight
+        # (a teacup held across 6 cm slides out within 7 cm of lift); the noslip pass removes that creep.
+        model.opt.noslip_iterations = max(int(model.opt.noslip_iterations), self.motion.noslip_iterations)
         self._q_target = world.data.qpos[self._qadr[:ARM_DOF]].copy()
 
     def _actuator_of(self, joint_id: int) -> int:

@@ -44,6 +44,8 @@ HAND_HALF_WIDTH_M = 0.045
 # Gap kept between the hand's underside and a neighbour's top; least height of object between the pads.
 HAND_CLEARANCE_M = 0.01
 MIN_GRIP_OVERLAP_M = 0.025
+# Steps (rad) of the closing-axis turns tried when the narrow-axis grasp's hand would sit on a neighbour.
+GRASP_TURN_STEP_RAD = math.pi / 6
 # Points this close to an object's top form its "cap", whose extent gives the grasp centre.
 TOP_BAND_M = 0.012
 IGNORED_LABELS = (0, ROBOT_LABEL)
@@ -284,17 +286,26 @@ def _under_hand_z(obstacles_m: np.ndarray, center: np.ndarray, yaw: float) -> fl
 
 def _clear_of_neighbours(band: np.ndarray, center: np.ndarray, yaw: float, width: float, site_z: float,
                          top: float, obstacles_m: np.ndarray) -> tuple[float, float, float]:
-    """(yaw, width, site z) of a grasp whose hand passes above or beside the neighbours' points."""
-    options = [(yaw, width)]
-    turned = yaw + math.pi / 2
-    turned_width = _width_across(band, center, turned)
-    if turned_width + FINGER_THICKNESS_M <= MAX_OPENING_M:
-        options.append((turned, turned_width))
-    # A neighbour 1 cm lower under the hand is not worth turning the grasp off the narrow axis.
-    scored = [(_under_hand_z(obstacles_m, center, y) - (0.0 if i == 0 else 0.01), y, w)
-              for i, (y, w) in enumerate(options)]
-    under_z, yaw, width = min(scored, key=lambda t: t[0])
-    needed = under_z + HAND_CLEARANCE_M - HAND_ABOVE_SITE_M
+    """(yaw, width, site z) of a grasp whose hand passes above or beside the neighbours' points.
+
+    The narrow-axis grasp is kept when its hand clears the neighbours. Otherwise the hand is turned
+    (every 30 degrees, wherever the object still fits the opening) to where the neighbours under it
+    are lowest: every centimetre the hand must rise is a centimetre less of the object between the
+    pads, and a round object held only above its widest part slides out on the lift.
+    """
+    needed = _under_hand_z(obstacles_m, center, yaw) + HAND_CLEARANCE_M - HAND_ABOVE_SITE_M
+    if needed > site_z:
+        options = [(yaw, width)]
+        for k in range(1, round(math.pi / GRASP_TURN_STEP_RAD)):
+            turned = yaw + k * GRASP_TURN_STEP_RAD
+            turned_width = _width_across(band, center, turned)
+            if turned_width + FINGER_THICKNESS_M <= MAX_OPENING_M:
+                options.append((turned, turned_width))
+        # A neighbour 1 cm lower under the hand is not worth turning the grasp off the narrow axis.
+        scored = [(_under_hand_z(obstacles_m, center, y) + (0.0 if i == 0 else 0.01), i, y, w)
+                  for i, (y, w) in enumerate(options)]
+        under_z, chosen, yaw, width = min(scored, key=lambda t: (t[0], t[1]))
+        needed = under_z - (0.0 if chosen == 0 else 0.01) + HAND_CLEARANCE_M - HAND_ABOVE_SITE_M
     highest = top - MIN_GRIP_OVERLAP_M + SITE_ABOVE_FINGERTIPS_M
     if needed > site_z:
         log.info("grasp raised %.3f m to clear a neighbour under the hand", min(needed, highest) - site_z)
