@@ -24,12 +24,22 @@ from toolkit.evaluate.statistics import Rate
 from toolkit.matcher.proposals import propose_boxes
 from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
 
-# Table I of the paper, manipulation process, w/o naming (percent).
-PAPER_WITHOUT_NAMING = {
-    "all": {"ICR": 95.3, "PR": 72.0, "BR": 57.0},
-    "unambiguous": {"ICR": 95.2, "PR": 71.5, "BR": 63.0},
-    "ambiguous": {"ICR": 96.1, "PR": 74.5, "BR": 27.5},
+# Table I of the paper, manipulation process (percent).
+PAPER_TABLE1 = {
+    "without_naming": {
+        "all": {"ICR": 95.3, "PR": 72.0, "BR": 57.0},
+        "unambiguous": {"ICR": 95.2, "PR": 71.5, "BR": 63.0},
+        "ambiguous": {"ICR": 96.1, "PR": 74.5, "BR": 27.5},
+    },
+    "with_naming": {
+        "all": {"ICR": 94.0, "PR": 83.7, "BR": 69.3},
+        "unambiguous": {"ICR": 94.4, "PR": 85.5, "BR": 70.1},
+        "ambiguous": {"ICR": 92.2, "PR": 74.5, "BR": 62.7},
+    },
 }
+# With naming, the system finds a named object with the few-shot matcher, not with
+# I-MDETR's box; BR here is I-MDETR's own box and says nothing about the system.
+WITH_NAMING_NOTE = "BR uses I-MDETR's own box for name phrases; the paper's BR w/ naming uses the matcher"
 TARGETS = {"ICR_all": 0.97, "PR_all": 0.90, "BR_unambiguous": 0.85, "latency_ms": 50.0}
 
 
@@ -70,7 +80,8 @@ def main() -> None:
         "metrics": table,
         "median_latency_ms_batch1": latency,
         "latency_note": "predict() only; proposals are computed before the clock starts",
-        "paper_table1_without_naming_percent": PAPER_WITHOUT_NAMING,
+        "paper_table1_percent": PAPER_TABLE1.get(args.condition, {}),
+        "note": WITH_NAMING_NOTE if args.condition == "with_naming" else "",
         "targets": TARGETS,
     }
     path = write_result(f"imdetr_eval_{args.condition}", result)
@@ -78,9 +89,11 @@ def main() -> None:
     for name, scores in groups.items():
         rates = [Rate.of(s.class_ok for s in scores), Rate.of(s.phrases_ok for s in scores),
                  Rate.of(s.boxes_ok for s in scores if s.boxes_ok is not None)]
-        paper = PAPER_WITHOUT_NAMING.get(name)
+        paper = PAPER_TABLE1.get(args.condition, {}).get(name)
         beside = "/".join(f"{paper[m]:.1f}" for m in ("ICR", "PR", "BR")) if paper else "-"
         print(f"{name:<22}" + "".join(f"{r!s:>34}" for r in rates) + f"   {beside}")
+    if args.condition == "with_naming":
+        print(f"note: {WITH_NAMING_NOTE}")
     print(f"median batch-1 latency: {latency:.1f} ms -> {path}")
 
 
