@@ -48,3 +48,28 @@ def test_missing_or_foreign_checkpoint_is_a_model_error(tmp_path: Path) -> None:
     (tmp_path / "config.json").write_text(json.dumps({"format": "other", "version": 1}))
     with pytest.raises(ModelError, match="expected format"):
         load_checkpoint(tmp_path)
+
+
+def test_the_shipped_checkpoint_loads_by_default_and_reads_an_instruction() -> None:
+    import toolkit.sim  # noqa: F401  (GL backend before mujoco)
+    from toolkit.matcher.proposals import propose_boxes
+    from toolkit.model.checkpoint import load_checkpoint
+    from toolkit.sim.catalog import default_catalog
+    from toolkit.sim.render import SceneRenderer
+    from toolkit.sim.scene import rebuild, sample_scene
+
+    catalog = default_catalog()
+    spec = sample_scene(21, catalog, n_objects=1, include=["cola_can"], with_robot=False)
+    with SceneRenderer(rebuild(spec, catalog), amodal=False) as renderer:
+        frame = renderer.render_view("front")
+    model = load_checkpoint()
+    text = "pick up the cola can and put it down on the table"
+    prediction = model.predict(
+        frame.rgb, frame.depth_m, text, propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+    )
+    assert prediction.instruction_class in {"pick-and-place", "instruction-not-supported"}
+    assert sum(prediction.class_probs.values()) == pytest.approx(1.0, abs=1e-4)
+    proposals = propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+    naming = model.predict(frame.rgb, frame.depth_m, "I call this can Maru chan", proposals)
+    assert naming.instruction_class == "naming-object"
+    assert any(p.entity_type == "name" and p.text == "Maru chan" for p in naming.phrases)
