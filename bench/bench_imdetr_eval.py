@@ -4,7 +4,9 @@ The eval set (`nametk data eval-set`) has the paper's protocol: 20 scenes of
 6-8 objects, 15 instructions each, ~17% ambiguous, phrased with templates
 held out of training. Proposals come from RGB-D (toolkit.matcher.proposals),
 as in every evaluation. Definitions: toolkit/evaluate/grounding.py (BR is
-plain IoU > 0.5 in pixels, top-1 phrase box per target role).
+plain IoU > 0.5 in pixels, top-1 phrase box per target role). Phrases are
+decoded under the instruction class's grammar (toolkit/model/phrase_decoding.py);
+PR without it, from the same network, is reported beside.
 
     python -m bench.bench_imdetr_eval --data data/eval
 """
@@ -23,6 +25,7 @@ from toolkit.evaluate.grounding import GroundingScore, score_prediction
 from toolkit.evaluate.statistics import Rate
 from toolkit.matcher.proposals import propose_boxes
 from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
+from toolkit.model.predict import IMDETR
 
 # Table I of the paper, manipulation process (percent).
 PAPER_TABLE1 = {
@@ -51,7 +54,10 @@ def main() -> None:
     args = parser.parse_args()
     dataset = open_dataset(args.data)
     model = load_checkpoint(args.checkpoint)
+    # The ablation: the same network, phrases decoded without the class grammar.
+    free = IMDETR(model.model, phrase_grammar=False)
     groups: dict[str, list[GroundingScore]] = defaultdict(list)
+    free_phrases_ok: list[bool] = []
     latencies_ms = []
     for instruction in dataset.iter_instructions(condition=args.condition):
         frame = dataset.view_frame(instruction.scene_id, instruction.view)
@@ -60,6 +66,8 @@ def main() -> None:
         prediction = model.predict(frame.rgb, frame.depth_m, instruction.text, proposals)
         latencies_ms.append(1000 * (time.perf_counter() - start))
         score = score_prediction(prediction, instruction, frame)
+        free_prediction = free.predict(frame.rgb, frame.depth_m, instruction.text, proposals)
+        free_phrases_ok.append(score_prediction(free_prediction, instruction, frame).phrases_ok)
         groups["all"].append(score)
         groups[instruction.ambiguity].append(score)
         if instruction.ambiguity != "unambiguous":
@@ -78,6 +86,7 @@ def main() -> None:
         "checkpoint": str(args.checkpoint),
         "condition": args.condition,
         "metrics": table,
+        "PR_all_without_phrase_grammar": Rate.of(free_phrases_ok).to_dict(),
         "median_latency_ms_batch1": latency,
         "latency_note": "predict() only; proposals are computed before the clock starts",
         "paper_table1_percent": PAPER_TABLE1.get(args.condition, {}),
@@ -92,6 +101,7 @@ def main() -> None:
         paper = PAPER_TABLE1.get(args.condition, {}).get(name)
         beside = "/".join(f"{paper[m]:.1f}" for m in ("ICR", "PR", "BR")) if paper else "-"
         print(f"{name:<22}" + "".join(f"{r!s:>34}" for r in rates) + f"   {beside}")
+    print(f"PR (all) without the phrase grammar (same network): {Rate.of(free_phrases_ok)}")
     if args.condition == "with_naming":
         print(f"note: {WITH_NAMING_NOTE}")
     print(f"median batch-1 latency: {latency:.1f} ms -> {path}")

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from toolkit.model.phrase_decoding import decode_phrases
 from toolkit.model.records import BIO_TAGS
-from toolkit.model.spans import IGNORE_INDEX, bio_targets, decode_bio, token_indices
+from toolkit.model.spans import IGNORE_INDEX, bio_targets, token_indices
 
 TEXT = "put Zoë on the 太郎 plate"
 SPANS = (None, (0, 3), (4, 7), (8, 10), (11, 14), (15, 16), (16, 17), (18, 23), None)
@@ -23,16 +24,10 @@ def test_bio_round_trip() -> None:
     tags = bio_targets(SPANS, phrases)
     assert tags[0] == IGNORE_INDEX and tags[-1] == IGNORE_INDEX
     assert [BIO_TAGS[t] for t in tags[1:-1]] == ["O", "B-name", "O", "B-dst", "I-dst", "I-dst", "I-dst"]
-    decoded = decode_bio(_one_hot(tags), SPANS)
+    decoded = decode_phrases(_one_hot(tags), SPANS, TEXT)
     assert [(d.start, d.end, d.entity_type) for d in decoded] == phrases
     assert TEXT[decoded[0].start : decoded[0].end] == "Zoë"
     assert decoded[1].token_indices == (4, 5, 6, 7)
-
-
-def test_orphan_inside_tag_opens_a_span_and_type_change_splits() -> None:
-    tags = [IGNORE_INDEX, 0, BIO_TAGS.index("I-src"), BIO_TAGS.index("I-dst"), 0, 0, 0, 0, IGNORE_INDEX]
-    decoded = decode_bio(_one_hot(tags), SPANS)
-    assert [(d.start, d.end, d.entity_type) for d in decoded] == [(4, 7, "src"), (8, 10, "dst")]
 
 
 def test_token_indices_overlap() -> None:

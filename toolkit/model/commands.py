@@ -23,6 +23,9 @@ def imdetr(
     query_mode: Annotated[str, typer.Option(help="proposals | learned")] = "proposals",
     precision: Annotated[str, typer.Option(help="auto | bf16 | fp32")] = "auto",
     cache_dir: Annotated[Path | None, typer.Option(help="persist frozen features here")] = None,
+    text_augment: Annotated[
+        float, typer.Option(min=0.0, max=1.0, help="share of samples per epoch given stray inserted words")
+    ] = 0.3,
     resume: Annotated[bool, typer.Option("--resume", help="continue from OUT/checkpoint")] = False,
     stop_after: Annotated[
         int | None, typer.Option(min=1, help="end after this many epochs of the --epochs schedule")
@@ -47,6 +50,7 @@ def imdetr(
             lr=lr,
             precision=precision,  # type: ignore[arg-type]
             cache_dir=None if cache_dir is None else str(cache_dir),
+            text_augment=text_augment,
         )
         train, val = load_grounding_samples(data)
         metrics = train_imdetr(

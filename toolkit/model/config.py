@@ -53,6 +53,10 @@ class IMDETRConfig:
         MiniLM weights fixed (their features can then be cached).
     align_dim, temperature: contrastive alignment space (MDETR: 64, 0.07).
     max_depth_m: depth is clipped to [0, max_depth_m] before the depth branch.
+    class_from_sentence: the class head also reads MiniLM's mean-pooled
+        sentence embedding (the space MiniLM was trained in, where paraphrases
+        lie close), not only the cross-modal [CLS] token; checkpoints from
+        before this option have it off.
     """
 
     input_hw: tuple[int, int] = (240, 320)
@@ -70,6 +74,7 @@ class IMDETRConfig:
     align_dim: int = 64
     temperature: float = 0.07
     max_depth_m: float = 3.0
+    class_from_sentence: bool = True
     losses: LossWeights = LossWeights()
 
     def __post_init__(self) -> None:
@@ -91,6 +96,7 @@ class IMDETRConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> IMDETRConfig:
         data = dict(data)
+        data.setdefault("class_from_sentence", False)  # saved before the option existed
         data["input_hw"] = tuple(data.get("input_hw", cls.input_hw))
         data["losses"] = _build(LossWeights, data.get("losses", {}))
         return _build(cls, data)
@@ -108,6 +114,9 @@ class TrainConfig:
     num_threads: torch intra-op threads (0 = leave torch's default).
     cache_features: cache frozen backbone/text features in memory per content hash.
     cache_dir: optional folder to persist that cache (one safetensors file per image).
+    text_augment: share of training samples, drawn afresh each epoch, whose
+        text gets 1-2 stray words inserted outside its phrases
+        (`toolkit.model.augment`); 0 = off.
     """
 
     model: IMDETRConfig = IMDETRConfig()
@@ -122,8 +131,11 @@ class TrainConfig:
     num_threads: int = 0
     cache_features: bool = True
     cache_dir: str | None = None
+    text_augment: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.text_augment <= 1.0:
+            raise ModelError(f"text_augment must be in [0, 1], got {self.text_augment}")
         if self.epochs < 1 or self.batch_size < 1:
             raise ModelError(f"epochs and batch_size must be >= 1, got {self.epochs}, {self.batch_size}")
         if self.precision not in ("auto", "bf16", "fp32"):

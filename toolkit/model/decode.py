@@ -14,8 +14,8 @@ import numpy as np
 import torch
 
 from toolkit.model.boxes import denormalise_cxcywh
+from toolkit.model.phrase_decoding import decode_phrases
 from toolkit.model.records import INSTRUCTION_CLASSES, Prediction, TypedPhrase
-from toolkit.model.spans import decode_bio
 from toolkit.model.text_encoder import CharSpan
 
 
@@ -47,17 +47,25 @@ def decode_prediction(
     image_wh: tuple[int, int],
     temperature: float,
     truncated: bool,
+    phrase_grammar: bool = True,
 ) -> Prediction:
-    """Prediction for image ``i`` of a batch of `IMDETRModel.forward` outputs."""
+    """Prediction for image ``i`` of a batch of `IMDETRModel.forward` outputs.
+
+    ``phrase_grammar``: decode phrases under the predicted class's grammar
+    (`toolkit.model.phrase_decoding`); False keeps only the word and BIO
+    constraints (for ablations).
+    """
     n_tokens = len(char_spans)
     probs = outputs["class_logits"][i].float().softmax(-1)
+    instruction_class = INSTRUCTION_CLASSES[int(probs.argmax())]
     valid = ~outputs["query_pad"][i]
     boxes_px = denormalise_cxcywh(outputs["pred_boxes"][i, valid], *image_wh)
     box_scores = 1.0 - outputs["pred_logits"][i, valid].float().softmax(-1)[:, -1]
     coverage = query_coverage(outputs, i, n_tokens, temperature)
     tag_probs = outputs["bio_logits"][i, :n_tokens].float().softmax(-1).numpy()
     phrases = []
-    for span in decode_bio(tag_probs, char_spans):
+    grammar_class = instruction_class if phrase_grammar else None
+    for span in decode_phrases(tag_probs, char_spans, text, grammar_class):
         query, score = ground_tokens(coverage, span.token_indices)
         box = None if query < 0 else tuple(float(v) for v in boxes_px[query])
         phrases.append(
@@ -72,7 +80,7 @@ def decode_prediction(
             )
         )
     return Prediction(
-        instruction_class=INSTRUCTION_CLASSES[int(probs.argmax())],
+        instruction_class=instruction_class,
         class_probs={c: float(p) for c, p in zip(INSTRUCTION_CLASSES, probs.tolist(), strict=True)},
         phrases=tuple(phrases),
         boxes_xyxy=boxes_px.reshape(-1, 4),

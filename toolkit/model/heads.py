@@ -96,16 +96,27 @@ class ContrastiveProjection(nn.Module):
 class TextHeads(nn.Module):
     """Per-token BIO tags (len(BIO_TAGS) = 9) and the instruction class from [CLS].
 
-    forward(text_tokens (B, L, d)) -> (bio_logits (B, L, 9), class_logits (B, 3)).
+    forward(text_tokens (B, L, d), sentence (B, sentence_dim) or None)
+    -> (bio_logits (B, L, 9), class_logits (B, 3)). With ``sentence_dim`` the
+    class head reads [CLS] concatenated with a projection of ``sentence``.
     """
 
-    def __init__(self, d_model: int) -> None:
+    def __init__(self, d_model: int, sentence_dim: int = 0) -> None:
         super().__init__()
         self.bio = MLP(d_model, d_model, len(BIO_TAGS), 2)
-        self.cls = MLP(d_model, d_model, len(INSTRUCTION_CLASSES), 2)
+        self.sentence = nn.Linear(sentence_dim, d_model) if sentence_dim else None
+        width = 2 * d_model if sentence_dim else d_model
+        self.cls = MLP(width, d_model, len(INSTRUCTION_CLASSES), 2)
 
-    def forward(self, text_tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.bio(text_tokens).float(), self.cls(text_tokens[:, 0]).float()
+    def forward(
+        self, text_tokens: torch.Tensor, sentence: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        pooled = text_tokens[:, 0]
+        if self.sentence is not None:
+            if sentence is None:
+                raise ValueError("this class head needs the sentence embedding")
+            pooled = torch.cat([pooled, self.sentence(sentence.to(pooled.dtype))], dim=-1)
+        return self.bio(text_tokens).float(), self.cls(pooled).float()
 
 
 class QueryTypeHead(nn.Module):

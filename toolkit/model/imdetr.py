@@ -75,6 +75,13 @@ def roi_pool(feature_map: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     return sampled.reshape(b, -1, q, _ROI_GRID * _ROI_GRID).mean(-1).transpose(1, 2)
 
 
+def sentence_embedding(hidden: torch.Tensor, pad: torch.Tensor) -> torch.Tensor:
+    """MiniLM's sentence embedding as sentence-transformers makes it: mean over tokens, L2-normalised."""
+    keep = (~pad).to(hidden.dtype)[..., None]
+    mean = (hidden * keep).sum(1) / keep.sum(1).clamp(min=1.0)
+    return F.normalize(mean.float(), dim=-1)
+
+
 class IMDETRModel(nn.Module):
     """I-MDETR. Holds the pretrained encoders too (`backbone`, `text_encoder`).
 
@@ -115,7 +122,7 @@ class IMDETRModel(nn.Module):
         self.box_head = BoxHead(d)
         self.soft_token_head = SoftTokenHead(d, self.text_encoder.max_tokens)
         self.align = ContrastiveProjection(d, config.align_dim)
-        self.text_heads = TextHeads(d)
+        self.text_heads = TextHeads(d, TEXT_HIDDEN_DIM if config.class_from_sentence else 0)
         self.query_type_head = QueryTypeHead(d)
         assert TEXT_HIDDEN_DIM == 384
 
@@ -155,7 +162,10 @@ class IMDETRModel(nn.Module):
         hs = self.transformer.decode(tgt, query_pos, query_pad, memory, pos, pad)
         text_memory = memory[:, n_img:]
         proj_q, proj_t = self.align(hs, text_memory)
-        bio_logits, class_logits = self.text_heads(text_memory)
+        sentence = None
+        if self.config.class_from_sentence:
+            sentence = sentence_embedding(inputs.text_hidden, inputs.text_pad)
+        bio_logits, class_logits = self.text_heads(text_memory, sentence)
         return {
             "pred_boxes": self.box_head(hs, reference),
             "pred_logits": self.soft_token_head(hs, inputs.text_pad),

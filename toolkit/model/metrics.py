@@ -19,8 +19,9 @@ import torch
 
 from toolkit.model.boxes import denormalise_cxcywh, iou_xyxy_np
 from toolkit.model.decode import ground_tokens, query_coverage
+from toolkit.model.phrase_decoding import decode_phrases
 from toolkit.model.records import BOXED_ENTITY_TYPES, INSTRUCTION_CLASSES, SampleLabels
-from toolkit.model.spans import decode_bio, token_indices
+from toolkit.model.spans import token_indices
 from toolkit.model.text_encoder import CharSpan
 
 BOX_IOU_THRESHOLD = 0.5
@@ -44,7 +45,8 @@ def score_instruction(
     n_tokens = len(char_spans)
     pred_class = INSTRUCTION_CLASSES[int(outputs["class_logits"][i].argmax())]
     tag_probs = outputs["bio_logits"][i, :n_tokens].float().softmax(-1).numpy()
-    extracted = {(s.start, s.end, s.entity_type) for s in decode_bio(tag_probs, char_spans)}
+    decoded = decode_phrases(tag_probs, char_spans, labels.text, pred_class)
+    extracted = {(s.start, s.end, s.entity_type) for s in decoded}
     wanted = {(p.start, p.end, p.entity_type) for p in labels.phrases}
     boxed = [p for p in labels.phrases if p.entity_type in BOXED_ENTITY_TYPES and p.box_xyxy]
     boxes_ok: bool | None = None

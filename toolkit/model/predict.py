@@ -53,6 +53,8 @@ class IMDETR:
             run in fp32 here: at inference batch sizes, bf16 autocast re-casts
             their weights on every call and costs more than its matmuls save
             (measured with `bench/bench_imdetr_latency.py`).
+        phrase_grammar: decode phrases under the predicted class's grammar
+            (default; `toolkit.model.phrase_decoding`); False for ablations.
 
     With a frozen backbone the predictor runs a BatchNorm-folded copy of it
     (`RGBBackbone.fused_for_inference`), made here: weights loaded into
@@ -60,9 +62,15 @@ class IMDETR:
     """
 
     def __init__(
-        self, model: IMDETRModel, *, proposal_fn: ProposalFn | None = None, precision: str = "fp32"
+        self,
+        model: IMDETRModel,
+        *,
+        proposal_fn: ProposalFn | None = None,
+        precision: str = "fp32",
+        phrase_grammar: bool = True,
     ) -> None:
         self.model = model.eval()
+        self.phrase_grammar = phrase_grammar
         self.proposal_fn = proposal_fn
         self.precision = resolve_precision(precision)
         # A frozen backbone never changes, so a BatchNorm-folded, channels_last copy
@@ -150,6 +158,7 @@ class IMDETR:
                 image_wh=(rgbs[k].shape[1], rgbs[k].shape[0]),
                 temperature=self.config.temperature,
                 truncated=text_feats[k].truncated,
+                phrase_grammar=self.phrase_grammar,
             )
             for k in range(len(todo))
         ]

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from toolkit.errors import ModelError
+from toolkit.model.augment import augment_batch, filler_words
 from toolkit.model.checkpoint import load_training_state, save_checkpoint, save_training_state
 from toolkit.model.config import TrainConfig
 from toolkit.model.features import (
@@ -54,8 +55,13 @@ log = logging.getLogger(__name__)
 
 
 def _batch_features(
-    model: IMDETRModel, batch: Sequence[IndexedSample], cache: FeatureCache, precision: str
+    model: IMDETRModel,
+    batch: Sequence[IndexedSample],
+    cache: FeatureCache,
+    precision: str,
+    texts: Sequence[str] | None = None,
 ) -> tuple[list[ImageFeatures], list[TextFeatures]]:
+    """Image and text features of a batch; ``texts`` replaces the samples' own (augmented, not cached)."""
     cfg = model.config
     if cfg.freeze_backbone:
         images = [_cached_image(cache, p.key) for p in batch]
@@ -64,12 +70,14 @@ def _batch_features(
         images = compute_image_features(
             model, [rgb for rgb, _ in pixels], [depth for _, depth in pixels], precision=precision
         )
-    texts = [p.labels.text for p in batch]
+    if texts is None:
+        texts = [p.labels.text for p in batch]
+        if cfg.freeze_text:
+            return images, cached_text_features(model, texts, cache, precision=precision)
     if cfg.freeze_text:
-        text_feats = cached_text_features(model, texts, cache, precision=precision)
-    else:
-        text_feats = compute_text_features(model, texts, precision=precision)
-    return images, text_feats
+        with torch.no_grad():
+            return images, compute_text_features(model, texts, precision=precision)
+    return images, compute_text_features(model, texts, precision=precision)
 
 
 def _cached_image(cache: FeatureCache, key: str) -> ImageFeatures:
@@ -86,13 +94,17 @@ def _pixels(item: IndexedSample) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _inputs(
-    model: IMDETRModel, batch: Sequence[IndexedSample], cache: FeatureCache, precision: str
+    model: IMDETRModel,
+    batch: Sequence[IndexedSample],
+    cache: FeatureCache,
+    precision: str,
+    texts: Sequence[str] | None = None,
 ) -> tuple[ModelInputs, list[TextFeatures]]:
-    images, texts = _batch_features(model, batch, cache, precision)
-    inputs = collate(images, texts, [p.proposals for p in batch], model.config.num_queries)
+    images, text_feats = _batch_features(model, batch, cache, precision, texts)
+    inputs = collate(images, text_feats, [p.proposals for p in batch], model.config.num_queries)
     if model.config.query_mode == "learned":
         inputs = learned_query_inputs(inputs, model.config.num_queries)
-    return inputs, texts
+    return inputs, text_feats
 
 
 def _make_optimizer(model: IMDETRModel, train: TrainConfig) -> torch.optim.Optimizer:
@@ -338,20 +350,32 @@ def _run_epoch(
 ) -> dict[str, Any]:
     model.train()
     order = np.random.default_rng([seed, epoch]).permutation(len(items))
+    words = filler_words(p.labels for p in items) if config.text_augment > 0 else ()
     task = bar.add_task(f"epoch {epoch + 1}/{config.epochs}", total=len(items), info="")
     sums: dict[str, float] = {}
     n_batches = 0
     started = time.perf_counter()
+    augment_rng = np.random.default_rng([seed, epoch, 1])
     for start in range(0, len(order), config.batch_size):
         idx = order[start : start + config.batch_size]
         batch = [items[i] for i in idx]
-        inputs, _ = _inputs(model, batch, cache, precision)
+        augmented = augment_batch([p.labels for p in batch], augment_rng, words, config.text_augment)
+        if any(a is not None for a in augmented):
+            texts = [p.labels.text if a is None else a.text for p, a in zip(batch, augmented, strict=True)]
+            inputs, feats = _inputs(model, batch, cache, precision, texts)
+            batch_targets = [
+                targets[i] if a is None else build_targets(a, f.char_spans)
+                for i, a, f in zip(idx, augmented, feats, strict=True)
+            ]
+        else:
+            inputs, _ = _inputs(model, batch, cache, precision)
+            batch_targets = [targets[i] for i in idx]
         _set_lr(optimizer, state["step"], total_steps, config.warmup_steps)
         losses = train_step(
             model,
             optimizer,
             inputs,
-            [targets[i] for i in idx],
+            batch_targets,
             precision=precision,
             grad_clip=config.grad_clip,
         )
