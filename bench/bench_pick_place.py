@@ -5,7 +5,8 @@ Seeded random (src, dst) pairs in 6-8-object scenes (seed i, pair chosen as
 the worse-seen of src and dst is seen best (`pickplace.best_view`; `--view`
 forces one). The figure is the success rate (target >= 95%) with n, k and a
 95% Wilson interval, plus median wall and CPU time per episode (rebuild,
-render and the episode itself; scene sampling excluded). Each `--seed-base`
+render and the episode itself; scene sampling excluded), and how many
+episodes needed a second grasp. Each `--seed-base`
 is one run of `--pairs` consecutive seeds; all runs go into one JSON.
 
     python -m bench.bench_pick_place --pairs 50 --seed-base 5000 --seed-base 7000
@@ -53,6 +54,7 @@ def run_one(seed: int, view: str | None) -> dict[str, Any]:
                 "cpu_s": time.process_time() - cpu0, "sim_s": 0.0}
     return {"seed": seed, "src": ids[src], "dst": ids[dst], "view": outcome.view, "success": outcome.success,
             "reason": outcome.reason, "error": outcome.error, "held_right_object": outcome.held_index == src,
+            "pick_attempts": outcome.pick_attempts,
             "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0,
             "episode_wall_s": outcome.wall_s, "sim_s": outcome.sim_s}
 
@@ -77,6 +79,7 @@ def run_seeds(first_seed: int, pairs: int, view: str | None, progress: Progress)
         "median_wall_s_per_episode": statistics.median(r["wall_s"] for r in rows),
         "median_cpu_s_per_episode": statistics.median(r["cpu_s"] for r in rows),
         "median_sim_s_per_episode": statistics.median(r["sim_s"] for r in rows),
+        "retried_episodes": sum(r.get("pick_attempts", 1) > 1 for r in rows),
         "failures": [r for r in rows if not r["success"]],
         "episodes": rows,
     }
@@ -105,7 +108,8 @@ def main() -> None:
               f"(95% Wilson [{rlow:.1%}, {rhigh:.1%}]; target >= 95%)")
         print(f"  median per episode: {run['median_wall_s_per_episode']:.2f} s wall, "
               f"{run['median_cpu_s_per_episode']:.2f} s CPU, "
-              f"{run['median_sim_s_per_episode']:.1f} s simulated")
+              f"{run['median_sim_s_per_episode']:.1f} s simulated; "
+              f"{run['retried_episodes']} episodes re-grasped")
         for r in run["failures"]:
             print(f"  failed seed {r['seed']}: {r['src']} -> {r['dst']}: {r['reason']} {r['error']}")
     print(f"all runs: {k}/{n} = {k / n:.1%} (95% Wilson [{low:.1%}, {high:.1%}]) -> {path}")

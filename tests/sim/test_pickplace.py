@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from toolkit.errors import NametkError
 from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.catalog import default_catalog
-from toolkit.sim.pickplace import best_view, run_pick_place, run_scene_episode
+from toolkit.sim.pickplace import EpisodeConfig, Perceived, best_view, run_pick_place, run_scene_episode
 from toolkit.sim.pickplace_command import pick_place, scene_for
 from toolkit.sim.render import SceneRenderer
 from toolkit.sim.robot import SimRobot
@@ -63,6 +63,48 @@ def test_wrong_box_picks_the_wrong_object() -> None:
     assert not outcome.success
     assert "table" in outcome.reason
     assert np.linalg.norm(world.data.xpos[world.instances[src].body_id] - start) < 0.01
+
+
+def _empty_table_box(frame: Any, size: int = 24) -> tuple[float, float, float, float]:
+    """A box over table only (label 0) near the image centre, where a pick finds no object."""
+    free = frame.instance_mask == 0
+    h, w = free.shape
+    for y in range(h // 2, h - size, 8):
+        for x in range(w // 4, w - size, 8):
+            if free[y : y + size, x : x + size].all():
+                return (float(x), float(y), float(x + size), float(y + size))
+    raise AssertionError("no empty table patch in view")
+
+
+def test_a_failed_pick_is_retried_after_looking_again() -> None:
+    catalog = default_catalog()
+    spec, src, dst = scene_for(5, catalog, None, None)
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=False) as renderer:
+        frame = renderer.render_view("front")
+    src_box, dst_box = frame.box_of(src), frame.box_of(dst)
+    assert src_box is not None and dst_box is not None
+    looks: list[int] = []
+
+    def look_again() -> Perceived:
+        looks.append(1)
+        with SceneRenderer(world, amodal=False) as renderer:
+            again = renderer.render_view("front")
+        seen_src, seen_dst = again.box_of(src), again.box_of(dst)
+        assert seen_src is not None and seen_dst is not None
+        return Perceived(again, seen_src.box_xyxy, seen_dst.box_xyxy)
+
+    # The first perception is wrong (an empty patch of table): the pick fails, the robot looks again.
+    wrong = _empty_table_box(frame)
+    once = run_pick_place(rebuild(spec, catalog), frame, wrong, dst_box.box_xyxy, src_index=src,
+                          dst_index=dst, config=EpisodeConfig(pick_attempts=1), reperceive=look_again)
+    assert not once.success and once.reason == "robot error during pick" and once.pick_attempts == 1
+    assert looks == []
+    outcome = run_pick_place(world, frame, wrong, dst_box.box_xyxy, src_index=src, dst_index=dst,
+                             reperceive=look_again)
+    assert looks == [1]
+    assert outcome.pick_attempts == 2
+    assert outcome.success, (outcome.reason, outcome.error)
 
 
 def test_lifting_and_putting_back_is_not_success() -> None:

@@ -2,7 +2,12 @@
 
 The robot starts parked, unparks, picks what the source box shows, places it
 where the destination box shows, parks again, and physics settles; then
-`success.check_success` judges the ground-truth pair. Boxes are pixel `xyxy`
+`success.check_success` judges the ground-truth pair. A pick that fails in
+a way the robot can tell (no object in the box, the fingers close on
+nothing, the object slips out while lifting, no arm pose for the grasp)
+is retried: the arm retreats out of view, the
+scene is perceived again (`reperceive`) and the pick starts over, up to
+`EpisodeConfig.pick_attempts` times in all. Boxes are pixel `xyxy`
 in the view `frame` they were perceived in (its depth, camera and label image
 are what the skills use).
 """
@@ -23,7 +28,7 @@ from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import SceneRenderer, ViewFrame
 from toolkit.sim.robot import MotionConfig, SimRobot, StepHook
 from toolkit.sim.scene import SceneSpec, rebuild
-from toolkit.sim.skills import SkillConfig, pick, place
+from toolkit.sim.skills import SkillConfig, pick, place, retreat
 from toolkit.sim.success import SuccessConfig, check_success, settle_object
 from toolkit.sim.world import World
 
@@ -39,8 +44,23 @@ class EpisodeConfig:
     skills: SkillConfig = field(default_factory=SkillConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     success: SuccessConfig = field(default_factory=SuccessConfig)
-    max_sim_s: float = 40.0
+    max_sim_s: float = 60.0
     park_after: bool = True
+    pick_attempts: int = 2
+
+
+@dataclass(frozen=True)
+class Perceived:
+    """What perception gives an episode: a frame and the src/dst boxes in it (labels: see `skills.pick`)."""
+
+    frame: ViewFrame
+    src_box_xyxy: Box
+    dst_box_xyxy: Box
+    labels: np.ndarray | None = None
+
+
+# Looks at the scene again after a failed grasp (the arm is parked, out of view).
+Reperceive = Callable[[], Perceived]
 
 
 @dataclass(frozen=True)
@@ -51,7 +71,8 @@ class PickPlaceOutcome:
     placed_label: the segmentation labels the skills chose in their boxes;
     held_index: the instance in the closed hand after the pick (ground
     truth, None if none); sim_s: simulated seconds; wall_s / cpu_s: the
-    episode's wall-clock and process CPU time; view: the camera the boxes came from.
+    episode's wall-clock and process CPU time; view: the camera the boxes came from;
+    pick_attempts: grasps tried.
     """
 
     success: bool
@@ -68,6 +89,7 @@ class PickPlaceOutcome:
     src_position_m: tuple[float, float, float] | None = None
     error: str = ""
     view: str = ""
+    pick_attempts: int = 1
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -75,13 +97,16 @@ class PickPlaceOutcome:
 
 def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xyxy: Box, *,
                    src_index: int, dst_index: int, labels: np.ndarray | None = None,
-                   config: EpisodeConfig | None = None, hook: StepHook | None = None) -> PickPlaceOutcome:
+                   config: EpisodeConfig | None = None, hook: StepHook | None = None,
+                   reperceive: Reperceive | None = None) -> PickPlaceOutcome:
     """Run one episode in `world` (mutated: physics steps). src/dst_index are the ground-truth
-    instances, used only by the success check. Robot errors end the episode as a failure."""
+    instances, used only by the success check. Robot errors end the episode as a failure;
+    a failed grasp is retried after `reperceive` (if given) while attempts remain."""
     cfg = config or EpisodeConfig()
     wall0, cpu0, sim0 = time.perf_counter(), time.process_time(), world.data.time
     robot = SimRobot(world, motion=cfg.motion, hook=hook)
-    stage, picked, placed, held = "pick", None, None, None
+    stage, picked, placed, held, attempts = "pick", None, None, None, 0
+    seen = Perceived(frame, src_box_xyxy, dst_box_xyxy, labels)
 
     def outcome(success: bool, reason: str, error: str = "",
                 position: tuple[float, float, float] | None = None) -> PickPlaceOutcome:
@@ -89,15 +114,27 @@ def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xy
                                 dst_index=dst_index, picked_label=picked, placed_label=placed,
                                 held_index=held, sim_s=world.data.time - sim0,
                                 wall_s=time.perf_counter() - wall0, cpu_s=time.process_time() - cpu0,
-                                src_position_m=position, error=error, view=frame.view)
+                                src_position_m=position, error=error, view=seen.frame.view,
+                                pick_attempts=attempts)
 
     try:
         robot.unpark()
-        grasp = pick(robot, src_box_xyxy, frame, labels, config=cfg.skills)
+        while True:
+            attempts += 1
+            try:
+                grasp = pick(robot, seen.src_box_xyxy, seen.frame, seen.labels, config=cfg.skills)
+                break
+            except RobotError as exc:
+                if reperceive is None or attempts >= cfg.pick_attempts:
+                    raise
+                log.info("grasp %d failed (%s); looking again", attempts, exc)
+                retreat(robot, cfg.skills)
+                seen = reperceive()
+                robot.unpark()
         picked, held = grasp.label, held_instance(world, robot)
         _check_time(world, sim0, cfg.max_sim_s, "the pick")
         stage = "place"
-        placement = place(robot, dst_box_xyxy, frame, grasp, labels, config=cfg.skills)
+        placement = place(robot, seen.dst_box_xyxy, seen.frame, grasp, seen.labels, config=cfg.skills)
         placed = placement.label
         if cfg.park_after:
             robot.park()
@@ -177,6 +214,19 @@ def run_scene_episode(spec: SceneSpec, catalog: Catalog, *, src_index: int, dst_
     else:
         with SceneRenderer(world, amodal=False) as renderer:
             frame = renderer.render_view(view)
+    seen = ground_truth_boxes(frame, spec, src_index, dst_index)
+
+    def look_again() -> Perceived:
+        with SceneRenderer(world, amodal=False) as renderer:
+            return ground_truth_boxes(renderer.render_view(frame.view), spec, src_index, dst_index)
+
+    hook = hook_factory(world, frame.view) if hook_factory is not None else None
+    return world, run_pick_place(world, frame, seen.src_box_xyxy, seen.dst_box_xyxy, src_index=src_index,
+                                 dst_index=dst_index, config=config, hook=hook, reperceive=look_again)
+
+
+def ground_truth_boxes(frame: ViewFrame, spec: SceneSpec, src_index: int, dst_index: int) -> Perceived:
+    """The src and dst boxes seen in `frame`, from the sim's masks; RobotError if either is not seen."""
     boxes = {}
     for role, index in (("src", src_index), ("dst", dst_index)):
         box = frame.box_of(index)
@@ -184,6 +234,4 @@ def run_scene_episode(spec: SceneSpec, catalog: Catalog, *, src_index: int, dst_
             raise RobotError(f"the {role} object {index} ({spec.objects[index].catalog_id}) is not visible "
                              f"in the {frame.view!r} view")
         boxes[role] = box.box_xyxy
-    hook = hook_factory(world, frame.view) if hook_factory is not None else None
-    return world, run_pick_place(world, frame, boxes["src"], boxes["dst"], src_index=src_index,
-                                 dst_index=dst_index, config=config, hook=hook)
+    return Perceived(frame, boxes["src"], boxes["dst"])

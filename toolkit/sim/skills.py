@@ -371,8 +371,9 @@ def pick(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: ViewF
          labels: np.ndarray | None = None, *, config: SkillConfig | None = None) -> Grasp:
     """Grasp the object that dominates `box_xyxy` in `frame` and lift it; returns the grasp used.
 
-    Raises RobotError if the box holds no object, IK fails, or the fingers
-    close on nothing.
+    Raises RobotError if the box holds no object, IK fails, the fingers
+    close on nothing, or they have closed to nothing by the end of the lift
+    (the object slipped out).
     """
     cfg = config or SkillConfig()
     target = target_points(box_xyxy, frame, labels, min_points=cfg.min_points)
@@ -397,7 +398,21 @@ def pick(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: ViewF
         robot.move_to((x, y, lift), robot.hand_yaw(), linear=True)
     except RobotError:
         robot.move_to((x, y, travel), robot.hand_yaw(), linear=True)
+    if robot.gripper_opening() < cfg.min_grip_m:
+        raise RobotError(f"the object slipped out of the gripper while lifting from ({x:.3f}, {y:.3f}) m")
     return grasp
+
+
+def retreat(robot: Robot, config: SkillConfig | None = None) -> None:
+    """After a failed grasp: open, rise straight up by the approach distance, park (out of every view)."""
+    cfg = config or SkillConfig()
+    robot.open_gripper()
+    position, _ = robot.hand_pose()
+    try:
+        robot.move_to((position[0], position[1], position[2] + cfg.approach_m), robot.hand_yaw(), linear=True)
+    except RobotError:
+        log.debug("no straight rise from (%.3f, %.3f, %.3f); parking from here", *position)
+    robot.park()
 
 
 def other_points(frame: ViewFrame, label: int, labels: np.ndarray | None = None) -> np.ndarray:
