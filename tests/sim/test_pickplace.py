@@ -30,6 +30,16 @@ def _episode(seed: int) -> tuple[Any, Any]:
     return spec, outcome
 
 
+def _seed5_front() -> tuple[Any, Any, int, int, Any, Any]:
+    """(catalog, spec, src, dst, world, front frame) of the seed-5 episode's scene."""
+    catalog = default_catalog()
+    spec, src, dst = scene_for(5, catalog, None, None)
+    world = rebuild(spec, catalog)
+    with SceneRenderer(world, amodal=False) as renderer:
+        frame = renderer.render_view("front")
+    return catalog, spec, src, dst, world, frame
+
+
 def test_seeded_pick_and_place_succeeds() -> None:
     _, outcome = _episode(5)
     assert outcome.error == ""
@@ -47,11 +57,7 @@ def test_more_seeded_pick_and_places_succeed(seed: int) -> None:
 
 
 def test_wrong_box_picks_the_wrong_object() -> None:
-    catalog = default_catalog()
-    spec, src, dst = scene_for(5, catalog, None, None)
-    world = rebuild(spec, catalog)
-    with SceneRenderer(world, amodal=False) as renderer:
-        frame = renderer.render_view("front")
+    catalog, _spec, src, dst, world, frame = _seed5_front()
     decoy = next(b for b in frame.boxes if b.index not in (src, dst)
                  and catalog[b.catalog_id].graspable and b.visible_fraction > 0.9)
     dst_box = frame.box_of(dst)
@@ -77,11 +83,7 @@ def _empty_table_box(frame: Any, size: int = 24) -> tuple[float, float, float, f
 
 
 def test_a_failed_pick_is_retried_after_looking_again() -> None:
-    catalog = default_catalog()
-    spec, src, dst = scene_for(5, catalog, None, None)
-    world = rebuild(spec, catalog)
-    with SceneRenderer(world, amodal=False) as renderer:
-        frame = renderer.render_view("front")
+    catalog, spec, src, dst, world, frame = _seed5_front()
     src_box, dst_box = frame.box_of(src), frame.box_of(dst)
     assert src_box is not None and dst_box is not None
     looks: list[int] = []
@@ -108,11 +110,7 @@ def test_a_failed_pick_is_retried_after_looking_again() -> None:
 
 
 def test_lifting_and_putting_back_is_not_success() -> None:
-    catalog = default_catalog()
-    spec, src, dst = scene_for(5, catalog, None, None)
-    world = rebuild(spec, catalog)
-    with SceneRenderer(world, amodal=False) as renderer:
-        frame = renderer.render_view("front")
+    _catalog, _spec, src, dst, world, frame = _seed5_front()
     box = frame.box_of(src)
     assert box is not None
     robot = SimRobot(world)
