@@ -24,8 +24,10 @@ BIO constraints.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -77,19 +79,21 @@ def words_of(char_spans: Sequence[CharSpan], text: str) -> list[list[int]]:
     return words
 
 
-def _word_scores(log_probs: np.ndarray, words: list[list[int]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per word: log P(O), log P(B-type) and log P(I-type) per entity type, summed over its pieces."""
-    n_types = len(ENTITY_TYPES)
-    o = np.zeros(len(words))
-    b = np.zeros((len(words), n_types))
-    inside = np.zeros((len(words), n_types))
-    for w, tokens in enumerate(words):
-        o[w] = log_probs[tokens, 0].sum()
-        for k, entity_type in enumerate(ENTITY_TYPES):
-            tag = begin_tag(entity_type)
-            inside[w, k] = log_probs[tokens, tag + 1].sum()
-            b[w, k] = log_probs[tokens[0], tag] + log_probs[tokens[1:], tag + 1].sum()
-    return o, b, inside
+def _word_scores(log_probs: np.ndarray, words: list[list[int]]) -> dict[str, list[Any]]:
+    """Per word: log P(O), and log P(B-type) and log P(I-type) per entity type, summed over its pieces.
+
+    Returned as Python lists: the Viterbi passes index single numbers, which
+    lists serve several times faster than numpy arrays.
+    """
+    tokens = np.array([t for w in words for t in w])
+    starts = np.cumsum([0] + [len(w) for w in words[:-1]])
+    first = np.array([w[0] for w in words])
+    rows = log_probs[tokens]
+    begin_tags = np.array([begin_tag(t) for t in ENTITY_TYPES])
+    o = np.add.reduceat(rows[:, 0], starts)
+    inside = np.add.reduceat(rows[:, begin_tags + 1], starts, axis=0)
+    b = inside - log_probs[first][:, begin_tags + 1] + log_probs[first][:, begin_tags]
+    return {"O": o.tolist(), "B": b.tolist(), "I": inside.tolist()}
 
 
 # An emission is what a word is labelled: ("O", -1), ("B", type index) or ("I", type index).
@@ -130,24 +134,24 @@ def _ordered_automaton(types: tuple[int, int], may_touch: bool) -> tuple[int, li
 
 
 def _viterbi(
-    n_states: int, finals: list[int], moves: list[Transition], scores: dict[str, np.ndarray], n_words: int
+    n_states: int, finals: list[int], moves: list[Transition], scores: dict[str, list[Any]], n_words: int
 ) -> tuple[float, list[Emission]]:
     """Best emission sequence from state 0 that ends in a final state; -inf when none exists."""
-    best = np.full(n_states, -np.inf)
-    best[0] = 0.0
+    best = [0.0] + [-math.inf] * (n_states - 1)
     back: list[list[tuple[int, Emission] | None]] = []
     for w in range(n_words):
-        new = np.full(n_states, -np.inf)
+        new = [-math.inf] * n_states
         ptr: list[tuple[int, Emission] | None] = [None] * n_states
+        o_w, b_w, i_w = scores["O"][w], scores["B"][w], scores["I"][w]
         for src, dst, (kind, k) in moves:
-            value = best[src] + (scores[kind][w] if kind == "O" else scores[kind][w, k])
+            value = best[src] + (o_w if kind == "O" else b_w[k] if kind == "B" else i_w[k])
             if value > new[dst]:
                 new[dst], ptr[dst] = value, (src, (kind, k))
         best = new
         back.append(ptr)
     state = max(finals, key=lambda s: best[s])
-    total = float(best[state])
-    if not np.isfinite(total):
+    total = best[state]
+    if total == -math.inf:
         return total, []
     emitted: list[Emission] = []
     for w in range(n_words - 1, -1, -1):
@@ -180,8 +184,7 @@ def decode_phrases(
     if not words:
         return []
     log_probs = np.log(np.maximum(np.asarray(tag_probs, dtype=np.float64), _FLOOR))
-    o, b, inside = _word_scores(log_probs, words)
-    scores = {"O": o, "B": b, "I": inside}
+    scores = _word_scores(log_probs, words)
     grammar = PHRASE_GRAMMAR.get(instruction_class or "")
     automata = (
         [_free_automaton(len(ENTITY_TYPES))]
@@ -191,7 +194,7 @@ def decode_phrases(
             for a, b in grammar.orders
         ]
     )
-    best, emitted = -np.inf, []
+    best, emitted = -math.inf, []
     for n_states, finals, moves in automata:
         total, found = _viterbi(n_states, finals, moves, scores, len(words))
         if total > best:
