@@ -13,6 +13,11 @@ PR without it, from the same network, is reported beside.
 
 from __future__ import annotations
 
+import os
+
+# As the CLI does, before torch loads: spinning OpenMP threads slow batch-1 calls on shared cores.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
 import statistics
 import time
@@ -88,7 +93,8 @@ def main() -> None:
         "metrics": table,
         "PR_all_without_phrase_grammar": Rate.of(free_phrases_ok).to_dict(),
         "median_latency_ms_batch1": latency,
-        "latency_note": "predict() only; proposals are computed before the clock starts",
+        "latency_note": "predict() only, proposals computed before the clock starts; calls alternate "
+        "with the ablation predictor's (bench_imdetr_latency.py is the latency benchmark)",
         "paper_table1_percent": PAPER_TABLE1.get(args.condition, {}),
         "note": WITH_NAMING_NOTE if args.condition == "with_naming" else "",
         "targets": TARGETS,
