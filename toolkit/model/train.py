@@ -47,7 +47,7 @@ from toolkit.model.imdetr import IMDETRModel, ModelInputs, build_model
 from toolkit.model.losses import compute_losses, match_queries
 from toolkit.model.metrics import score_instruction, summarise
 from toolkit.model.precision import autocast, resolve_precision
-from toolkit.model.records import GroundingSample
+from toolkit.model.records import GroundingSample, SampleLabels
 from toolkit.model.sample_index import IndexedSample, index_samples
 from toolkit.model.targets import SampleTargets, build_targets
 
@@ -360,16 +360,7 @@ def _run_epoch(
         idx = order[start : start + config.batch_size]
         batch = [items[i] for i in idx]
         augmented = augment_batch([p.labels for p in batch], augment_rng, words, config.text_augment)
-        if any(a is not None for a in augmented):
-            texts = [p.labels.text if a is None else a.text for p, a in zip(batch, augmented, strict=True)]
-            inputs, feats = _inputs(model, batch, cache, precision, texts)
-            batch_targets = [
-                targets[i] if a is None else build_targets(a, f.char_spans)
-                for i, a, f in zip(idx, augmented, feats, strict=True)
-            ]
-        else:
-            inputs, _ = _inputs(model, batch, cache, precision)
-            batch_targets = [targets[i] for i in idx]
+        inputs, batch_targets = _batch(model, batch, [targets[i] for i in idx], augmented, cache, precision)
         _set_lr(optimizer, state["step"], total_steps, config.warmup_steps)
         losses = train_step(
             model,
@@ -390,6 +381,31 @@ def _run_epoch(
         "losses": {k: v / max(1, n_batches) for k, v in sums.items()},
         "samples_per_s": len(items) / max(elapsed, 1e-9),
     }
+
+
+def _batch(
+    model: IMDETRModel,
+    batch: Sequence[IndexedSample],
+    targets: list[SampleTargets],
+    augmented: Sequence[SampleLabels | None],
+    cache: FeatureCache,
+    precision: str,
+) -> tuple[ModelInputs, list[SampleTargets]]:
+    """Inputs and targets of a batch; samples with augmented labels get their new text's features and targets.
+
+    With any sample augmented, the batch's texts are encoded afresh (MiniLM is
+    cheap beside the step) rather than caching one-off texts.
+    """
+    if all(a is None for a in augmented):
+        inputs, _ = _inputs(model, batch, cache, precision)
+        return inputs, targets
+    texts = [p.labels.text if a is None else a.text for p, a in zip(batch, augmented, strict=True)]
+    inputs, feats = _inputs(model, batch, cache, precision, texts)
+    fresh = [
+        t if a is None else build_targets(a, f.char_spans)
+        for t, a, f in zip(targets, augmented, feats, strict=True)
+    ]
+    return inputs, fresh
 
 
 def _save_epoch(
