@@ -56,11 +56,12 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=Path("data/eval"))
     parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR)
     parser.add_argument("--condition", default="without_naming")
+    parser.add_argument("--precision", default="fp32", help="fp32 or bf16 (backbone under autocast)")
     args = parser.parse_args()
     dataset = open_dataset(args.data)
-    model = load_checkpoint(args.checkpoint)
+    model = load_checkpoint(args.checkpoint, precision=args.precision)
     # The ablation: the same network, phrases decoded without the class grammar.
-    free = IMDETR(model.model, phrase_grammar=False)
+    free = IMDETR(model.model, phrase_grammar=False, precision=args.precision)
     groups: dict[str, list[GroundingScore]] = defaultdict(list)
     free_phrases_ok: list[bool] = []
     latencies_ms = []
@@ -90,6 +91,7 @@ def main() -> None:
         "data": str(args.data),
         "checkpoint": str(args.checkpoint),
         "condition": args.condition,
+        "precision": model.precision,
         "metrics": table,
         "PR_all_without_phrase_grammar": Rate.of(free_phrases_ok).to_dict(),
         "median_latency_ms_batch1": latency,
@@ -99,7 +101,8 @@ def main() -> None:
         "note": WITH_NAMING_NOTE if args.condition == "with_naming" else "",
         "targets": TARGETS,
     }
-    path = write_result(f"imdetr_eval_{args.condition}", result)
+    suffix = "" if args.precision == "fp32" else f"_{args.precision}"
+    path = write_result(f"imdetr_eval_{args.condition}{suffix}", result)
     print(f"{'group':<22}{'ICR':>34}{'PR':>34}{'BR':>34}   paper ICR/PR/BR")
     for name, scores in groups.items():
         rates = [Rate.of(s.class_ok for s in scores), Rate.of(s.phrases_ok for s in scores),

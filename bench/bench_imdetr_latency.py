@@ -1,11 +1,16 @@
 """Batch-1 I-MDETR inference latency: fp32 vs bf16, with a per-stage breakdown.
 
 The untrained default model (weights do not change the cost) predicts on a
-640x480 RGB-D frame with 16 given proposals. Variants, timed round-robin
-call by call so that load swings on the shared cores hit all alike:
+640x480 RGB-D frame with 16 given proposals. Variants take turns a block of
+5 back-to-back calls at a time (as one predictor is used), the order
+rotating, so that load swings on the shared cores hit all alike:
 
-    fp32_unfused  the predictor before BatchNorm folding (plain backbone, NCHW)
-    fp32          the default predictor (folded, channels_last backbone)
+    fp32_unfused  the predictor before BatchNorm folding (plain backbone, NCHW),
+                  stages one after the other on torch's threads
+    fp32_serial   folded, channels_last backbone; stages one after the other on
+                  torch's threads (``stage_threads=None``, the default until now)
+    fp32          the default predictor: as fp32_serial, but one intra-op thread per
+                  stage, MiniLM on a worker thread beside the backbone
     bf16          the default predictor with precision="bf16": the backbone under bf16
                   autocast, MiniLM and transformer in fp32 (only where the CPU has
                   AMX / AVX512-BF16)
@@ -13,26 +18,44 @@ call by call so that load swings on the shared cores hit all alike:
 
 Per variant: the median wall time of ``predict`` over ``--calls`` calls
 (and its median process CPU time, which load from other jobs disturbs less
-than wall time; with 2 threads it includes OpenMP spin-waiting), and the
-median wall times of its stages (backbone incl. resizing, text encoder incl.
-tokenizing, transformer + heads incl. collation, decode); "other" is the
-rest of ``predict`` (input checks). Also how far each variant's features
+than wall time; with 2 threads it includes OpenMP spin-waiting), its median
+minor page faults per call, and the median wall times of its stages
+(backbone incl. resizing, text encoder incl. tokenizing, transformer +
+heads incl. collation, decode), timed one after the other with the
+variant's thread count; "other" is the rest of
+``predict`` (input checks), or 0 where the side-by-side stages make the
+call shorter than their sum. Also how far each variant's features
 and outputs are from fp32_unfused (relative L2 error), as a quality check.
 
-    OMP_WAIT_POLICY=PASSIVE python -m bench.bench_imdetr_latency --calls 60
+Then the heap setting of `toolkit.model.runtime.keep_freed_memory`: the
+default predictor with glibc's own heap settings (``keep_heap=False``) and
+with the predictor's, each in a child process of its own (glibc cannot put
+its settings back), taking turns a block of calls at a time.
 
-On the shared 2 cores, torch's default 2 OpenMP threads spin-wait for each
-other; when another job holds a core that made batch-1 predict ~7x slower
-(459 ms vs 63 ms median fp32 with OMP_WAIT_POLICY=PASSIVE, same load).
+    python -m bench.bench_imdetr_latency --calls 60
+
+It sets OMP_WAIT_POLICY=PASSIVE, as the CLI does: on the shared 2 cores,
+torch's default 2 OpenMP threads spin-wait for each other; when another job
+holds a core that made batch-1 predict ~7x slower (459 ms vs 63 ms median
+fp32 with PASSIVE, same load). With PASSIVE, two threads per stage were slower than one (backbone 32
+vs 25 ms, MiniLM 15 vs 10, transformer 23 vs 10): hence the default of one
+thread per stage, with the two encoders side by side (fp32 vs fp32_serial).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
+
+# As the CLI does, before torch loads (see above).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse
+import multiprocessing
+import resource
 import statistics
 import time
 from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -46,10 +69,12 @@ from toolkit.model.imdetr import build_model
 from toolkit.model.precision import autocast, cpu_has_fast_bf16
 from toolkit.model.predict import IMDETR
 from toolkit.model.preprocess import check_proposals
+from toolkit.model.runtime import torch_threads
 
 WIDTH, HEIGHT, N_PROPOSALS = 640, 480, 16
 TEXT = "pick up the red mug next to the bowl and put it on the blue plate"
 STAGES = ("backbone", "text_encoder", "transformer_heads", "decode")
+BLOCK_CALLS = 5
 
 
 class _AutocastEverywhere(IMDETR):
@@ -88,11 +113,78 @@ def _timed(fn: Callable[[], Any]) -> tuple[tuple[float, float], Any]:
     return (time.perf_counter() - wall, time.process_time() - cpu), out
 
 
+def _minor_faults() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+
+def _heap_worker(conn: Connection, keep_heap: bool) -> None:
+    """A child process with its own default predictor: times blocks of calls on request."""
+    torch.manual_seed(0)
+    pred = IMDETR(build_model(IMDETRConfig()).eval(), keep_heap=keep_heap)
+    rgb, depth, boxes = make_frame(np.random.default_rng(0))
+    for _ in range(5):
+        pred.predict(rgb, depth, TEXT, boxes)
+    conn.send("ready")
+    while (calls := conn.recv()) > 0:
+        block = []
+        for _ in range(calls):
+            faults_before = _minor_faults()
+            (wall, _), _ = _timed(lambda: pred.predict(rgb, depth, TEXT, boxes))
+            block.append((wall, _minor_faults() - faults_before))
+        conn.send(block)
+
+
+def heap_comparison(blocks: int) -> dict[str, Any]:
+    """Median wall ms and minor page faults per call: glibc's own heap settings vs the predictor's.
+
+    glibc's settings cannot be put back once changed, so each side is a child
+    process of its own; they take turns, a block of calls at a time.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    sides = {"glibc_default": False, "kept": True}
+    pipes, procs = {}, []
+    for name, keep in sides.items():
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_heap_worker, args=(child, keep), daemon=True)
+        proc.start()
+        pipes[name] = parent
+        procs.append(proc)
+    for pipe in pipes.values():
+        pipe.recv()
+    calls: dict[str, list[tuple[float, int]]] = {name: [] for name in sides}
+    for block in range(2 * blocks):
+        name = list(sides)[block % 2]
+        pipes[name].send(BLOCK_CALLS)
+        calls[name] += pipes[name].recv()
+    for pipe, proc in zip(pipes.values(), procs, strict=True):
+        pipe.send(0)
+        proc.join()
+    out: dict[str, Any] = {
+        name: {
+            "median_ms": round(statistics.median(w for w, _ in v) * 1e3, 2),
+            "median_minor_faults": statistics.median(f for _, f in v),
+            "calls": len(v),
+        }
+        for name, v in calls.items()
+    }
+    out["speedup_kept_vs_glibc_default"] = round(
+        out["glibc_default"]["median_ms"] / out["kept"]["median_ms"], 3
+    )
+    return out
+
+
 @torch.inference_mode()
 def stage_times(
     pred: IMDETR, rgb: np.ndarray, depth: np.ndarray, props: np.ndarray
 ) -> dict[str, tuple[float, float]]:
-    """(wall s, CPU s) per stage of one `predict` call, run stage by stage as `predict_batch` does."""
+    """(wall s, CPU s) per stage of one `predict` call, run one after the other with its thread count."""
+    with torch_threads(pred.stage_threads or 0):
+        return _stage_times(pred, rgb, depth, props)
+
+
+def _stage_times(
+    pred: IMDETR, rgb: np.ndarray, depth: np.ndarray, props: np.ndarray
+) -> dict[str, tuple[float, float]]:
     t_img, images = _timed(lambda: pred.image_features([rgb], [depth]))
     t_txt, texts = _timed(lambda: pred.text_features([TEXT]))
     t_fwd, outputs = _timed(lambda: pred.forward(images, texts, [props]))
@@ -144,9 +236,13 @@ def main() -> None:
     torch.manual_seed(0)
     config = IMDETRConfig()
     model = build_model(config).eval()
-    unfused = IMDETR(model, precision="fp32")
+    unfused = IMDETR(model, precision="fp32", stage_threads=None)
     unfused.backbone = model.backbone
-    variants = {"fp32_unfused": unfused, "fp32": IMDETR(model, precision="fp32")}
+    variants = {
+        "fp32_unfused": unfused,
+        "fp32_serial": IMDETR(model, precision="fp32", stage_threads=None),
+        "fp32": IMDETR(model, precision="fp32"),
+    }
     if cpu_has_fast_bf16():
         variants["bf16"] = IMDETR(model, precision="bf16")
         variants["bf16_all"] = _AutocastEverywhere(model, precision="bf16")
@@ -158,17 +254,24 @@ def main() -> None:
             stage_times(pred, rgb, depth, props)
     totals: dict[str, list[float]] = {name: [] for name in variants}
     cpu_totals: dict[str, list[float]] = {name: [] for name in variants}
+    faults: dict[str, list[int]] = {name: [] for name in variants}
     stages: dict[str, dict[str, list[float]]] = {name: {s: [] for s in STAGES} for name in variants}
     cpu_stages: dict[str, dict[str, list[float]]] = {name: {s: [] for s in STAGES} for name in variants}
     names = list(variants)
-    for call in range(args.calls):
-        for name in names[call % len(names) :] + names[: call % len(names)]:
-            (wall, cpu), _ = _timed(lambda p=variants[name]: p.predict(rgb, depth, TEXT, boxes))  # type: ignore[misc]
-            totals[name].append(wall)
-            cpu_totals[name].append(cpu)
-            for stage, (wall, cpu) in stage_times(variants[name], rgb, depth, props).items():
-                stages[name][stage].append(wall)
-                cpu_stages[name][stage].append(cpu)
+    for block in range(max(1, args.calls // BLOCK_CALLS)):
+        shift = block % len(names)
+        for name in names[shift:] + names[:shift]:
+            pred = variants[name]
+            for _ in range(BLOCK_CALLS):
+                faults_before = _minor_faults()
+                (wall, cpu), _ = _timed(lambda p=pred: p.predict(rgb, depth, TEXT, boxes))  # type: ignore[misc]
+                faults[name].append(_minor_faults() - faults_before)
+                totals[name].append(wall)
+                cpu_totals[name].append(cpu)
+            for _ in range(BLOCK_CALLS):
+                for stage, (wall, cpu) in stage_times(pred, rgb, depth, props).items():
+                    stages[name][stage].append(wall)
+                    cpu_stages[name][stage].append(cpu)
     result: dict[str, Any] = {
         "config": {
             "input": [WIDTH, HEIGHT],
@@ -185,6 +288,7 @@ def main() -> None:
         },
         "median_ms": {},
         "median_cpu_ms": {},
+        "median_minor_faults_per_call": {},
         "stage_median_ms": {},
         "stage_median_cpu_ms": {},
         "quality_vs_fp32_unfused": {},
@@ -195,6 +299,7 @@ def main() -> None:
         per_stage["other"] = max(0.0, total - sum(per_stage.values()))
         result["median_ms"][name] = round(total, 2)
         result["median_cpu_ms"][name] = round(statistics.median(cpu_totals[name]) * 1e3, 2)
+        result["median_minor_faults_per_call"][name] = statistics.median(faults[name])
         result["stage_median_ms"][name] = {k: round(v, 2) for k, v in per_stage.items()}
         result["stage_median_cpu_ms"][name] = {
             s: round(statistics.median(v) * 1e3, 2) for s, v in cpu_stages[name].items()
@@ -207,14 +312,17 @@ def main() -> None:
     result["cpu_speedup_vs_fp32_unfused"] = {
         n: round(cpu_base / v, 3) for n, v in result["median_cpu_ms"].items()
     }
+    result["heap"] = heap_comparison(blocks=max(5, args.calls // 10))
     path = write_result("imdetr_latency", result, "transformers")
     print(f"wrote {path}")
     for name in names:
         print(
             f"{name:13s} {result['median_ms'][name]:7.1f} ms wall, "
-            f"{result['median_cpu_ms'][name]:7.1f} ms cpu  "
+            f"{result['median_cpu_ms'][name]:7.1f} ms cpu, "
+            f"{result['median_minor_faults_per_call'][name]:6.0f} page faults  "
             f"stages wall {result['stage_median_ms'][name]}, cpu {result['stage_median_cpu_ms'][name]}"
         )
+    print(f"heap (fp32): {result['heap']}")
 
 
 if __name__ == "__main__":

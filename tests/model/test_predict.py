@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+import torch
 
 from toolkit.errors import ModelError
 from toolkit.model.predict import IMDETR
@@ -147,3 +148,24 @@ def test_proposal_fn_is_called_and_batch_matches_single(
     np.testing.assert_allclose(batch[1].boxes_xyxy, single.boxes_xyxy, atol=1e-3)
     with pytest.raises(ModelError, match="batch lengths differ"):
         predictor.predict_batch([samples[0].rgb], [], ["x"])
+
+
+def test_side_by_side_stages_give_the_serial_outputs(
+    untrained_predictor: IMDETR, sample_factory: Factory
+) -> None:
+    samples = sample_factory(2, 11)
+    args = ([s.rgb for s in samples], [s.depth_m for s in samples], [s.text for s in samples])
+    props = [s.proposals_xyxy for s in samples]
+    threads_before = torch.get_num_threads()
+    side_by_side = IMDETR(untrained_predictor.model, stage_threads=1).predict_batch(*args, props)
+    serial = IMDETR(untrained_predictor.model, stage_threads=None).predict_batch(*args, props)
+    assert torch.get_num_threads() == threads_before
+    for a, b in zip(side_by_side, serial, strict=True):
+        assert a.instruction_class == b.instruction_class
+        assert [(p.start, p.end, p.entity_type) for p in a.phrases] == [
+            (p.start, p.end, p.entity_type) for p in b.phrases
+        ]
+        np.testing.assert_allclose(a.boxes_xyxy, b.boxes_xyxy, atol=1e-3)
+        np.testing.assert_allclose(a.box_scores, b.box_scores, atol=1e-4)
+    with pytest.raises(ModelError, match="stage_threads"):
+        IMDETR(untrained_predictor.model, stage_threads=0)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -32,6 +33,7 @@ from toolkit.model.imdetr import IMDETRModel
 from toolkit.model.precision import resolve_precision
 from toolkit.model.preprocess import check_depth, check_proposals, check_rgb
 from toolkit.model.records import Prediction
+from toolkit.model.runtime import keep_freed_memory, torch_threads
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +41,15 @@ log = logging.getLogger(__name__)
 # camera intrinsics with functools.partial, e.g.
 # partial(lambda rgb, d, k: propose(rgb, d, k), k=intrinsics).
 ProposalFn = Callable[[np.ndarray, np.ndarray], "np.ndarray | Sequence[Sequence[float]]"]
+
+
+TextFn = Callable[[Sequence[str]], list[TextFeatures]]
+
+
+def _in_worker(fn: TextFn, texts: Sequence[str], threads: int) -> list[TextFeatures]:
+    # Inference mode and OpenMP's thread count are per thread: the worker sets both itself.
+    with torch_threads(threads), torch.inference_mode():
+        return fn(texts)
 
 
 class IMDETR:
@@ -55,6 +66,17 @@ class IMDETR:
             (measured with `bench/bench_imdetr_latency.py`).
         phrase_grammar: decode phrases under the predicted class's grammar
             (default; `toolkit.model.phrase_decoding`); False for ablations.
+        stage_threads: torch intra-op threads per stage during a predict call,
+            with MiniLM on a worker thread beside the image backbone (default
+            1: on this project's 2 shared cores, with the CLI's
+            OMP_WAIT_POLICY=PASSIVE, one thread per stage side by side took
+            about half the time of two threads per stage one after the other,
+            `bench/bench_imdetr_latency.py`); None runs the stages one after
+            the other with torch's own thread count.
+        keep_heap: call `toolkit.model.runtime.keep_freed_memory` (default;
+            process-wide): glibc then keeps freed activation buffers mapped
+            instead of faulting them back in on every call. False leaves the
+            C library's heap settings alone (for benchmarks).
 
     With a frozen backbone the predictor runs a BatchNorm-folded copy of it
     (`RGBBackbone.fused_for_inference`), made here: weights loaded into
@@ -68,9 +90,17 @@ class IMDETR:
         proposal_fn: ProposalFn | None = None,
         precision: str = "fp32",
         phrase_grammar: bool = True,
+        stage_threads: int | None = 1,
+        keep_heap: bool = True,
     ) -> None:
+        if stage_threads is not None and stage_threads < 1:
+            raise ModelError(f"stage_threads must be >= 1 or None, got {stage_threads}")
+        if keep_heap:
+            keep_freed_memory()
         self.model = model.eval()
         self.phrase_grammar = phrase_grammar
+        self.stage_threads = stage_threads
+        self._text_worker: ThreadPoolExecutor | None = None
         self.proposal_fn = proposal_fn
         self.precision = resolve_precision(precision)
         # A frozen backbone never changes, so a BatchNorm-folded, channels_last copy
@@ -146,9 +176,9 @@ class IMDETR:
     def _run(self, todo: list[tuple[int, np.ndarray, np.ndarray, str, np.ndarray]]) -> list[Prediction]:
         rgbs = [t[1] for t in todo]
         texts = [t[3] for t in todo]
-        images = self.image_features(rgbs, [t[2] for t in todo])
-        text_feats = self.text_features(texts)
-        outputs = self.forward(images, text_feats, [t[4] for t in todo])
+        images, text_feats = self.encode(rgbs, [t[2] for t in todo], texts)
+        with torch_threads(self.stage_threads or 0):
+            outputs = self.forward(images, text_feats, [t[4] for t in todo])
         return [
             decode_prediction(
                 outputs,
@@ -165,6 +195,19 @@ class IMDETR:
 
     # The stages of `predict_batch`, public for benchmarks and for callers that
     # reuse one image's features across instructions. Inputs are already checked.
+
+    def encode(
+        self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray], texts: Sequence[str]
+    ) -> tuple[list[ImageFeatures], list[TextFeatures]]:
+        """`image_features` and `text_features`, side by side when ``stage_threads`` is set."""
+        if self.stage_threads is None:
+            return self.image_features(rgbs, depths_m), self.text_features(texts)
+        if self._text_worker is None:
+            self._text_worker = ThreadPoolExecutor(1, thread_name_prefix="imdetr-text")
+        with torch_threads(self.stage_threads):
+            text_job = self._text_worker.submit(_in_worker, self.text_features, texts, self.stage_threads)
+            images = self.image_features(rgbs, depths_m)
+            return images, text_job.result()
 
     def image_features(
         self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray]

@@ -21,8 +21,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +47,7 @@ from toolkit.model.losses import compute_losses, match_queries
 from toolkit.model.metrics import score_instruction, summarise
 from toolkit.model.precision import autocast, resolve_precision
 from toolkit.model.records import GroundingSample, SampleLabels
+from toolkit.model.runtime import torch_threads
 from toolkit.model.sample_index import IndexedSample, index_samples
 from toolkit.model.targets import SampleTargets, build_targets
 
@@ -216,7 +216,7 @@ def train_imdetr(
     rate follows the full schedule), e.g. to fit a time box; resume later.
     """
     out_dir = Path(out_dir)
-    with _torch_threads(config.num_threads):
+    with torch_threads(config.num_threads):
         precision = resolve_precision(config.precision)
         torch.manual_seed(seed)
         model = build_model(config.model)
@@ -263,18 +263,6 @@ def train_imdetr(
     }
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
-
-
-@contextmanager
-def _torch_threads(num_threads: int) -> Iterator[None]:
-    """Use ``num_threads`` intra-op threads inside (0 = unchanged), then restore the old count."""
-    before = torch.get_num_threads()
-    if num_threads > 0:
-        torch.set_num_threads(num_threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def _run_epochs(
