@@ -15,22 +15,29 @@ from __future__ import annotations
 
 import os
 
-# As the CLI does, before torch loads: spinning OpenMP threads slow batch-1 calls on shared cores.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from toolkit.thread_pools import thread_pool_env
+
+# As the CLI does, before numpy and torch load (toolkit/thread_pools.py).
+os.environ.update(thread_pool_env())
 
 import argparse
 import statistics
 import time
 from collections import defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from bench.machine import write_result
-from toolkit.dataset.reader import open_dataset
+from toolkit.dataset.reader import Dataset, open_dataset
 from toolkit.evaluate.grounding import GroundingScore, score_prediction
 from toolkit.evaluate.statistics import Rate
+from toolkit.language.records import Instruction
 from toolkit.matcher.proposals import propose_boxes
 from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
 from toolkit.model.predict import IMDETR
+from toolkit.sim.render import ViewFrame
 
 # Table I of the paper, manipulation process (percent).
 PAPER_TABLE1 = {
@@ -51,6 +58,13 @@ WITH_NAMING_NOTE = "BR uses I-MDETR's own box for name phrases; the paper's BR w
 TARGETS = {"ICR_all": 0.97, "PR_all": 0.90, "BR_unambiguous": 0.85, "latency_ms": 50.0}
 
 
+def _inputs(dataset: Dataset, condition: str) -> Iterator[tuple[Instruction, ViewFrame, np.ndarray]]:
+    """Each instruction with its view and the RGB-D proposals there."""
+    for instruction in dataset.iter_instructions(condition=condition):
+        frame = dataset.view_frame(instruction.scene_id, instruction.view)
+        yield instruction, frame, propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("data/eval"))
@@ -63,21 +77,21 @@ def main() -> None:
     # The ablation: the same network, phrases decoded without the class grammar.
     free = IMDETR(model.model, phrase_grammar=False, precision=args.precision)
     groups: dict[str, list[GroundingScore]] = defaultdict(list)
-    free_phrases_ok: list[bool] = []
     latencies_ms = []
-    for instruction in dataset.iter_instructions(condition=args.condition):
-        frame = dataset.view_frame(instruction.scene_id, instruction.view)
-        proposals = propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+    for instruction, frame, proposals in _inputs(dataset, args.condition):
         start = time.perf_counter()
         prediction = model.predict(frame.rgb, frame.depth_m, instruction.text, proposals)
         latencies_ms.append(1000 * (time.perf_counter() - start))
         score = score_prediction(prediction, instruction, frame)
-        free_prediction = free.predict(frame.rgb, frame.depth_m, instruction.text, proposals)
-        free_phrases_ok.append(score_prediction(free_prediction, instruction, frame).phrases_ok)
         groups["all"].append(score)
         groups[instruction.ambiguity].append(score)
         if instruction.ambiguity != "unambiguous":
             groups["ambiguous"].append(score)
+    # A pass of its own: calls alternating between two predictors ran ~30% slower.
+    free_phrases_ok = [
+        score_prediction(free.predict(frame.rgb, frame.depth_m, ins.text, props), ins, frame).phrases_ok
+        for ins, frame, props in _inputs(dataset, args.condition)
+    ]
     table = {
         name: {
             "ICR": Rate.of(s.class_ok for s in scores).to_dict(),
@@ -95,8 +109,8 @@ def main() -> None:
         "metrics": table,
         "PR_all_without_phrase_grammar": Rate.of(free_phrases_ok).to_dict(),
         "median_latency_ms_batch1": latency,
-        "latency_note": "predict() only, proposals computed before the clock starts; calls alternate "
-        "with the ablation predictor's (bench_imdetr_latency.py is the latency benchmark)",
+        "latency_note": "predict() only, proposals computed before the clock starts, one predictor "
+        "called back to back (bench_imdetr_latency.py is the latency benchmark)",
         "paper_table1_percent": PAPER_TABLE1.get(args.condition, {}),
         "note": WITH_NAMING_NOTE if args.condition == "with_naming" else "",
         "targets": TARGETS,

@@ -27,27 +27,33 @@ variant's thread count; "other" is the rest of
 call shorter than their sum. Also how far each variant's features
 and outputs are from fp32_unfused (relative L2 error), as a quality check.
 
-Then the heap setting of `toolkit.model.runtime.keep_freed_memory`: the
-default predictor with glibc's own heap settings (``keep_heap=False``) and
-with the predictor's, each in a child process of its own (glibc cannot put
-its settings back), taking turns a block of calls at a time.
+Then two settings that a process reads once, each side in a child process
+of its own, the children taking turns a block of calls at a time:
+the heap setting of `toolkit.model.runtime.keep_freed_memory` (glibc's own
+heap settings, ``keep_heap=False``, vs the predictor's), and OpenBLAS's
+thread count (numpy's default vs ``OPENBLAS_NUM_THREADS=1``, see
+`toolkit.thread_pools`) with the RGB-D proposals (numpy) computed before
+every call, as a pipeline does.
 
     python -m bench.bench_imdetr_latency --calls 60
 
-It sets OMP_WAIT_POLICY=PASSIVE, as the CLI does: on the shared 2 cores,
-torch's default 2 OpenMP threads spin-wait for each other; when another job
-holds a core that made batch-1 predict ~7x slower (459 ms vs 63 ms median
-fp32 with PASSIVE, same load). With PASSIVE, two threads per stage were slower than one (backbone 32
-vs 25 ms, MiniLM 15 vs 10, transformer 23 vs 10): hence the default of one
-thread per stage, with the two encoders side by side (fp32 vs fp32_serial).
+It sets the thread pools as the CLI does (`toolkit.thread_pools`), among
+them OMP_WAIT_POLICY=PASSIVE: on the shared 2 cores, torch's default 2
+OpenMP threads spin-wait for each other; when another job holds a core that
+made batch-1 predict ~7x slower (459 ms vs 63 ms median fp32 with PASSIVE,
+same load). With PASSIVE, two threads per stage are slower than one (see
+the stage times of fp32_serial and fp32): hence the default of one thread
+per stage, with the two encoders side by side.
 """
 
 from __future__ import annotations
 
 import os
 
-# As the CLI does, before torch loads (see above).
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from toolkit.thread_pools import thread_pool_env
+
+# As the CLI does, before numpy and torch load (see above and toolkit/thread_pools.py).
+os.environ.update(thread_pool_env())
 
 import argparse
 import multiprocessing
@@ -55,6 +61,7 @@ import resource
 import statistics
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -62,6 +69,7 @@ import numpy as np
 import torch
 
 from bench.machine import write_result
+from toolkit.matcher.proposals import propose_boxes
 from toolkit.model.config import IMDETRConfig
 from toolkit.model.decode import decode_prediction
 from toolkit.model.features import ImageFeatures, TextFeatures
@@ -70,6 +78,7 @@ from toolkit.model.precision import autocast, cpu_has_fast_bf16
 from toolkit.model.predict import IMDETR
 from toolkit.model.preprocess import check_proposals
 from toolkit.model.runtime import torch_threads
+from toolkit.sim.cameras import Intrinsics
 
 WIDTH, HEIGHT, N_PROPOSALS = 640, 480, 16
 TEXT = "pick up the red mug next to the bowl and put it on the blue plate"
@@ -117,10 +126,24 @@ def _minor_faults() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
-def _heap_worker(conn: Connection, keep_heap: bool) -> None:
+@dataclass(frozen=True)
+class ProcessSide:
+    """One side of a comparison that needs a process of its own (settings read at start-up)."""
+
+    env: dict[str, str | None]  # variables to set (None: unset) before the child starts
+    keep_heap: bool = True
+    proposals_between_calls: bool = False  # RGB-D proposals (numpy) before each call, as a pipeline
+
+
+def _propose(rgb: np.ndarray, depth: np.ndarray) -> None:
+    """The RGB-D proposals on the frame (table-plane RANSAC, numpy BLAS), as a pipeline runs them."""
+    propose_boxes(rgb, depth, Intrinsics.from_fovy(WIDTH, HEIGHT, 45.0))
+
+
+def _side_worker(conn: Connection, side: ProcessSide) -> None:
     """A child process with its own default predictor: times blocks of calls on request."""
     torch.manual_seed(0)
-    pred = IMDETR(build_model(IMDETRConfig()).eval(), keep_heap=keep_heap)
+    pred = IMDETR(build_model(IMDETRConfig()).eval(), keep_heap=side.keep_heap)
     rgb, depth, boxes = make_frame(np.random.default_rng(0))
     for _ in range(5):
         pred.predict(rgb, depth, TEXT, boxes)
@@ -128,48 +151,67 @@ def _heap_worker(conn: Connection, keep_heap: bool) -> None:
     while (calls := conn.recv()) > 0:
         block = []
         for _ in range(calls):
+            if side.proposals_between_calls:
+                _propose(rgb, depth)
             faults_before = _minor_faults()
-            (wall, _), _ = _timed(lambda: pred.predict(rgb, depth, TEXT, boxes))
-            block.append((wall, _minor_faults() - faults_before))
+            (wall, cpu), _ = _timed(lambda: pred.predict(rgb, depth, TEXT, boxes))
+            block.append((wall, cpu, _minor_faults() - faults_before))
         conn.send(block)
 
 
-def heap_comparison(blocks: int) -> dict[str, Any]:
-    """Median wall ms and minor page faults per call: glibc's own heap settings vs the predictor's.
+def _set_env(values: dict[str, str | None]) -> dict[str, str | None]:
+    """Set (None: unset) environment variables; returns the values they had."""
+    before = {key: os.environ.get(key) for key in values}
+    for key, value in values.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+    return before
 
-    glibc's settings cannot be put back once changed, so each side is a child
-    process of its own; they take turns, a block of calls at a time.
+
+def _start(ctx: Any, side: ProcessSide) -> tuple[Connection, Any]:
+    """A child for ``side``, started with its environment (a spawned child copies the parent's)."""
+    parent, child = ctx.Pipe()
+    before = _set_env(side.env)
+    try:
+        proc = ctx.Process(target=_side_worker, args=(child, side), daemon=True)
+        proc.start()
+    finally:
+        _set_env(before)
+    return parent, proc
+
+
+def compare_processes(sides: dict[str, ProcessSide], blocks: int) -> dict[str, Any]:
+    """Median wall / CPU ms and minor page faults per call, each side in a child process.
+
+    The children take turns, a block of calls at a time, so load swings hit
+    both alike. The ratio is the first side's median over the second's.
     """
     ctx = multiprocessing.get_context("spawn")
-    sides = {"glibc_default": False, "kept": True}
-    pipes, procs = {}, []
-    for name, keep in sides.items():
-        parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_heap_worker, args=(child, keep), daemon=True)
-        proc.start()
-        pipes[name] = parent
-        procs.append(proc)
-    for pipe in pipes.values():
+    children = {name: _start(ctx, side) for name, side in sides.items()}
+    for pipe, _ in children.values():
         pipe.recv()
-    calls: dict[str, list[tuple[float, int]]] = {name: [] for name in sides}
-    for block in range(2 * blocks):
-        name = list(sides)[block % 2]
-        pipes[name].send(BLOCK_CALLS)
-        calls[name] += pipes[name].recv()
-    for pipe, proc in zip(pipes.values(), procs, strict=True):
+    calls: dict[str, list[tuple[float, float, int]]] = {name: [] for name in sides}
+    for block in range(len(sides) * blocks):
+        name = list(sides)[block % len(sides)]
+        pipe, _ = children[name]
+        pipe.send(BLOCK_CALLS)
+        calls[name] += pipe.recv()
+    for pipe, proc in children.values():
         pipe.send(0)
         proc.join()
     out: dict[str, Any] = {
         name: {
-            "median_ms": round(statistics.median(w for w, _ in v) * 1e3, 2),
-            "median_minor_faults": statistics.median(f for _, f in v),
+            "median_ms": round(statistics.median(c[0] for c in v) * 1e3, 2),
+            "median_cpu_ms": round(statistics.median(c[1] for c in v) * 1e3, 2),
+            "median_minor_faults": statistics.median(c[2] for c in v),
             "calls": len(v),
         }
         for name, v in calls.items()
     }
-    out["speedup_kept_vs_glibc_default"] = round(
-        out["glibc_default"]["median_ms"] / out["kept"]["median_ms"], 3
-    )
+    first, second = list(sides)
+    out[f"speedup_{second}_vs_{first}"] = round(out[first]["median_ms"] / out[second]["median_ms"], 3)
     return out
 
 
@@ -312,7 +354,19 @@ def main() -> None:
     result["cpu_speedup_vs_fp32_unfused"] = {
         n: round(cpu_base / v, 3) for n, v in result["median_cpu_ms"].items()
     }
-    result["heap"] = heap_comparison(blocks=max(5, args.calls // 10))
+    blocks = max(5, args.calls // 10)
+    result["heap"] = compare_processes(
+        {"glibc_default": ProcessSide({}, keep_heap=False), "kept": ProcessSide({})}, blocks
+    )
+    result["openblas_after_numpy_work"] = compare_processes(
+        {
+            # OpenBLAS's own default is one thread per core; set it, or the child's
+            # toolkit.thread_pools import would put 1 back.
+            "openblas_per_core": ProcessSide({"OPENBLAS_NUM_THREADS": str(os.cpu_count())}, True, True),
+            "openblas_one_thread": ProcessSide({"OPENBLAS_NUM_THREADS": "1"}, True, True),
+        },
+        blocks,
+    )
     path = write_result("imdetr_latency", result, "transformers")
     print(f"wrote {path}")
     for name in names:
@@ -323,6 +377,7 @@ def main() -> None:
             f"stages wall {result['stage_median_ms'][name]}, cpu {result['stage_median_cpu_ms'][name]}"
         )
     print(f"heap (fp32): {result['heap']}")
+    print(f"OpenBLAS threads, numpy work between calls (fp32): {result['openblas_after_numpy_work']}")
 
 
 if __name__ == "__main__":

@@ -7,9 +7,15 @@ message on stderr and exit code 1, here and nowhere else.
 
 from __future__ import annotations
 
+import os
+
+from toolkit.thread_pools import thread_pool_env
+
+# Before anything loads numpy or torch (toolkit/thread_pools.py says why).
+os.environ.update(thread_pool_env())
+
 import functools
 import logging
-import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -23,12 +29,6 @@ from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
 
 F = TypeVar("F", bound=Callable[..., Any])
-
-# Spinning OpenMP threads wait for each other on shared cores: a batch-1 predict took
-# 459 ms with the default policy against 63 ms with PASSIVE (see README). Must be set
-# before torch is imported, which commands do lazily.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 
 def _reports_errors(fn: F) -> F:
     @functools.wraps(fn)
