@@ -58,6 +58,8 @@ def test_sim_scene_writes_views_and_a_contact_sheet(tmp_path: Path) -> None:
         (["sim", "scene", "--include", "unicorn", "--out", "x"], "unknown object id 'unicorn'"),
         (["sim", "scene", "--objects", "45", "--out", "x"], "cannot place"),
         (["sim", "catalog", "--category", "spaceship"], "no catalog object has category"),
+        (["predict", "--scene", "x", "--text", "pick it", "--view", "top"], "unknown view 'top'"),
+        (["predict", "--scene", "x", "--text", "pick it"], "holds no 'front' view"),
     ],
 )
 def test_bad_input_exits_nonzero_with_a_clear_message(args: list[str], message: str, tmp_path: Path) -> None:
@@ -65,3 +67,27 @@ def test_bad_input_exits_nonzero_with_a_clear_message(args: list[str], message: 
     assert result.exit_code == 1
     assert message in result.output
     assert not (tmp_path / "x").exists(), "nothing is written on bad input"
+
+
+def test_predict_grounds_an_instruction_in_a_written_scene(tmp_path: Path) -> None:
+    scene = tmp_path / "scene"
+    made = runner.invoke(app, ["sim", "scene", "--seed", "4", "--objects", "3", "--out", str(scene)])
+    assert made.exit_code == 0, made.output
+    objects = [o["catalog_id"] for o in json.loads((scene / "scene.json").read_text())["objects"]]
+    text = f"put the {objects[0].replace('_', ' ')} on the {objects[1].replace('_', ' ')}"
+    overlay = tmp_path / "pred.png"
+    args = ["predict", "--scene", str(scene), "--text", text, "--out", str(overlay), "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    pred = json.loads(result.stdout.strip().splitlines()[-1])
+    # The shipped checkpoint is loaded: a plain pick-and-place reads as one, with both roles.
+    assert pred["instruction_class"] == "pick-and-place"
+    assert sorted(p["entity_type"] for p in pred["phrases"]) == ["dst", "src"]
+    assert abs(sum(pred["class_probs"].values()) - 1) < 1e-3
+    assert pred["proposals_xyxy"], "the RGB-D proposals find the objects"
+    for phrase in pred["phrases"]:
+        start, end = phrase["span"]
+        assert text[start:end] == phrase["text"]
+    from toolkit.dataset.images import read_rgb
+
+    assert read_rgb(overlay).shape == (480, 640, 3)

@@ -25,6 +25,7 @@ from toolkit.dataset import commands as data_commands
 from toolkit.errors import NametkError
 from toolkit.matcher import commands as matcher_commands
 from toolkit.model import commands as model_commands
+from toolkit.model import predict_command
 from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
 
@@ -69,6 +70,7 @@ _command(data_app, "eval-set", data_commands.eval_set)
 _command(data_app, "import", data_commands.import_)
 _command(train_app, "imdetr", model_commands.imdetr)
 _command(train_app, "matcher", matcher_commands.matcher)
+_command(app, "predict", predict_command.predict)
 
 
 @app.callback()
