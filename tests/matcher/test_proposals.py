@@ -48,6 +48,16 @@ def test_one_object_gives_one_proposal_and_no_robot(catalog: Catalog) -> None:
         assert not (proposals[0].mask & robot).any()
 
 
+def test_an_object_meeting_the_arm_in_the_image_is_kept(catalog: Catalog) -> None:
+    # The demo's scene (`nametk demo`): in the front view the spray bottle's top meets
+    # the parked arm behind it; the mask's margin takes in a few arm pixels.
+    frame = render(catalog, 0, n_objects=7, views=("front",))[0]
+    bottle = next(b for b in frame.boxes if b.catalog_id == "spray_bottle")
+    boxes = propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics,
+                          world_from_camera=frame.world_from_camera)
+    assert max(box_iou(b, bottle.box_xyxy) for b in boxes) >= 0.5
+
+
 def test_the_table_plane_is_estimated_not_assumed(eval_scene: list[ViewFrame]) -> None:
     frame = eval_scene[0]
     rays = pixel_rays(frame.intrinsics, frame.depth_m.shape)

@@ -298,7 +298,10 @@ def _is_robot(box: tuple[float, float, float, float], region: np.ndarray, height
     if box[0] <= margin or box[1] <= margin or box[2] >= w - margin or box[3] >= h - margin:
         # The cameras frame the whole workspace: what the border cuts is the robot or off-table clutter.
         return True
-    tallest = float(height[region].max())
+    # Percentiles, not max / min: the mask's one-pixel margin can take in a few pixels of
+    # the arm above an object, which alone would make the object look as tall as the robot.
+    tallest = float(np.percentile(height[region], 99))
     points = depth[region][:, None] * rays[region]
-    extent = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    low, high = np.percentile(points, [1, 99], axis=0)
+    extent = float(np.linalg.norm(high - low))
     return tallest > config.robot_min_height_m or extent > config.robot_min_extent_m
