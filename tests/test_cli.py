@@ -86,7 +86,7 @@ def test_predict_grounds_an_instruction_in_a_written_scene(tmp_path: Path) -> No
     assert abs(sum(pred["class_probs"].values()) - 1) < 1e-3
     assert pred["proposals_xyxy"], "the RGB-D proposals find the objects"
     for phrase in pred["phrases"]:
-        start, end = phrase["span"]
+        start, end = phrase["start"], phrase["end"]
         assert text[start:end] == phrase["text"]
     from toolkit.dataset.images import read_rgb
 

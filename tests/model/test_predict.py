@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 
 import numpy as np
@@ -169,3 +170,13 @@ def test_side_by_side_stages_give_the_serial_outputs(
         np.testing.assert_allclose(a.box_scores, b.box_scores, atol=1e-4)
     with pytest.raises(ModelError, match="stage_threads"):
         IMDETR(untrained_predictor.model, stage_threads=0)
+
+
+def test_a_prediction_survives_json(untrained_predictor: IMDETR, sample: GroundingSample) -> None:
+    pred = untrained_predictor.predict(sample.rgb, sample.depth_m, sample.text, sample.proposals_xyxy)
+    back = Prediction.from_dict(json.loads(json.dumps(pred.to_dict())))
+    assert back.instruction_class == pred.instruction_class and back.class_probs == pred.class_probs
+    assert back.phrases == pred.phrases and back.truncated == pred.truncated
+    np.testing.assert_array_equal(back.boxes_xyxy, pred.boxes_xyxy)
+    np.testing.assert_array_equal(back.box_scores, pred.box_scores)
+    assert back.boxes_xyxy.dtype == np.float32

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -29,27 +29,6 @@ TYPE_COLOURS = {
     "object_to_be_named": (60, 190, 80),
 }
 PROPOSAL_COLOUR = (170, 170, 170)
-
-
-def prediction_json(prediction: Prediction, proposals_xyxy: np.ndarray) -> dict[str, Any]:
-    """The parts of a prediction a person reads: class, probabilities, phrases with their boxes."""
-    return {
-        "instruction_class": prediction.instruction_class,
-        "class_probs": {k: round(v, 4) for k, v in prediction.class_probs.items()},
-        "phrases": [
-            {
-                "text": p.text,
-                "span": [p.start, p.end],
-                "entity_type": p.entity_type,
-                "score": round(p.score, 4),
-                "box_xyxy": None if p.box_xyxy is None else [round(v, 1) for v in p.box_xyxy],
-                "box_score": round(p.box_score, 4),
-            }
-            for p in prediction.phrases
-        ],
-        "proposals_xyxy": [[round(float(v), 1) for v in box] for box in proposals_xyxy],
-        "truncated": prediction.truncated,
-    }
 
 
 def summary_lines(prediction: Prediction, proposals_xyxy: np.ndarray) -> list[str]:
@@ -124,6 +103,7 @@ def predict(
         out.parent.mkdir(parents=True, exist_ok=True)
         write_rgb(out, draw_prediction(frame.rgb, prediction, proposals))
     if as_json:
-        typer.echo(json.dumps(prediction_json(prediction, proposals), ensure_ascii=False))
+        payload = {**prediction.to_dict(), "proposals_xyxy": proposals.tolist()}
+        typer.echo(json.dumps(payload, ensure_ascii=False))
     else:
         typer.echo("\n".join(summary_lines(prediction, proposals)))

@@ -19,7 +19,8 @@ __all__ = [
     "TypedPhrase",
 ]
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -128,3 +129,30 @@ class Prediction:
     boxes_xyxy: np.ndarray
     box_scores: np.ndarray
     truncated: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready form (lists for arrays); `from_dict` gives back an equal prediction."""
+        return {
+            "instruction_class": self.instruction_class,
+            "class_probs": dict(self.class_probs),
+            "phrases": [asdict(p) for p in self.phrases],
+            "boxes_xyxy": self.boxes_xyxy.tolist(),
+            "box_scores": self.box_scores.tolist(),
+            "truncated": self.truncated,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Prediction:
+        """The inverse of `to_dict` (float32 values survive JSON exactly)."""
+        phrases = tuple(
+            TypedPhrase(**{**p, "box_xyxy": None if p["box_xyxy"] is None else tuple(p["box_xyxy"])})
+            for p in data["phrases"]
+        )
+        return cls(
+            instruction_class=data["instruction_class"],
+            class_probs={str(k): float(v) for k, v in data["class_probs"].items()},
+            phrases=phrases,
+            boxes_xyxy=np.asarray(data["boxes_xyxy"], dtype=np.float32).reshape(-1, 4),
+            box_scores=np.asarray(data["box_scores"], dtype=np.float32).reshape(-1),
+            truncated=bool(data["truncated"]),
+        )
