@@ -9,8 +9,10 @@ rotating, so that load swings on the shared cores hit all alike:
                   stages one after the other on torch's threads
     fp32_serial   folded, channels_last backbone; stages one after the other on
                   torch's threads (``stage_threads=None``, the default until now)
-    fp32          the default predictor: as fp32_serial, but one intra-op thread per
-                  stage, MiniLM on a worker thread beside the backbone
+    fp32_eager    as fp32_serial, but one intra-op thread per stage, MiniLM on a
+                  worker thread beside the backbone
+    fp32          the default predictor: as fp32_eager, with the backbone a frozen
+                  TorchScript graph (`RGBBackbone.traced_for_inference`)
     bf16          the default predictor with precision="bf16": the backbone under bf16
                   autocast, MiniLM and transformer in fp32 (only where the CPU has
                   AMX / AVX512-BF16)
@@ -278,11 +280,12 @@ def main() -> None:
     torch.manual_seed(0)
     config = IMDETRConfig()
     model = build_model(config).eval()
-    unfused = IMDETR(model, precision="fp32", stage_threads=None)
+    unfused = IMDETR(model, precision="fp32", stage_threads=None, trace_backbone=False)
     unfused.backbone = model.backbone
     variants = {
         "fp32_unfused": unfused,
-        "fp32_serial": IMDETR(model, precision="fp32", stage_threads=None),
+        "fp32_serial": IMDETR(model, precision="fp32", stage_threads=None, trace_backbone=False),
+        "fp32_eager": IMDETR(model, precision="fp32", trace_backbone=False),
         "fp32": IMDETR(model, precision="fp32"),
     }
     if cpu_has_fast_bf16():

@@ -14,6 +14,7 @@ import contextlib
 import copy
 import io
 import itertools
+import warnings
 
 import torch
 from torch import nn
@@ -101,6 +102,24 @@ class RGBBackbone(nn.Module):
         fused.channels_last = True
         fused.requires_grad_(False)
         return fused.to(memory_format=torch.channels_last)  # type: ignore[call-overload,no-any-return]
+
+    def traced_for_inference(self, input_hw: tuple[int, int]) -> nn.Module:
+        """This (fused) backbone as a frozen TorchScript graph: the same outputs, faster.
+
+        Without Python between its ~200 ops, and with the GIL released while it
+        runs (so MiniLM's thread runs beside it unhindered), a batch-1 predict
+        took 47.3 instead of 52.8 ms (`bench/bench_imdetr_latency.py`, fp32 vs
+        fp32_eager). The graph is traced at ``input_hw``, the only size the
+        predictor feeds it, and runs any batch size. It runs in fp32 whatever
+        autocast says: for bf16 keep the eager module.
+        """
+        example = torch.zeros(1, 3, *input_hw)
+        with torch.no_grad(), warnings.catch_warnings():
+            # torch 2.13 marks tracing deprecated in favour of torch.compile, which
+            # needs a C++ toolchain and a long first call; the pinned torch still traces.
+            warnings.filterwarnings("ignore", message=r"`torch\.jit\.\w+` is deprecated")
+            traced: nn.Module = torch.jit.freeze(torch.jit.trace(self.eval(), example))
+        return traced
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = (images - _PIXEL_MEAN) / _PIXEL_STD

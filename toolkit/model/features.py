@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
-from toolkit.model.backbone import RGBBackbone
 from toolkit.model.imdetr import IMDETRModel, ModelInputs
 from toolkit.model.precision import autocast
 from toolkit.model.preprocess import depth_tensor, image_tensor
@@ -103,12 +103,12 @@ def compute_image_features(
     depths: Sequence[np.ndarray],
     *,
     precision: str,
-    backbone: RGBBackbone | None = None,
+    backbone: nn.Module | None = None,
 ) -> list[ImageFeatures]:
     """Run the RGB backbone on checked (H, W, 3) uint8 images and resize depths.
 
     ``backbone``: the network to run instead of ``model.backbone`` (e.g. its
-    `RGBBackbone.fused_for_inference` copy).
+    `RGBBackbone.fused_for_inference` copy, or that copy traced).
     """
     hw = model.config.input_hw
     images = torch.stack([image_tensor(rgb, hw) for rgb in rgbs])

@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
+from torch import nn
 
 from toolkit.errors import ModelError
 from toolkit.model.config import IMDETRConfig
@@ -77,6 +78,9 @@ class IMDETR:
             process-wide): glibc then keeps freed activation buffers mapped
             instead of faulting them back in on every call. False leaves the
             C library's heap settings alone (for benchmarks).
+        trace_backbone: run the fp32 backbone as a frozen TorchScript graph
+            (default; `RGBBackbone.traced_for_inference`: same outputs, ~1 s
+            to make here); False keeps the eager module.
 
     With a frozen backbone the predictor runs a BatchNorm-folded copy of it
     (`RGBBackbone.fused_for_inference`), made here: weights loaded into
@@ -92,6 +96,7 @@ class IMDETR:
         phrase_grammar: bool = True,
         stage_threads: int | None = 1,
         keep_heap: bool = True,
+        trace_backbone: bool = True,
     ) -> None:
         if stage_threads is not None and stage_threads < 1:
             raise ModelError(f"stage_threads must be >= 1 or None, got {stage_threads}")
@@ -105,9 +110,11 @@ class IMDETR:
         self.precision = resolve_precision(precision)
         # A frozen backbone never changes, so a BatchNorm-folded, channels_last copy
         # can stand in for it (same features up to rounding, ~1.5x faster).
-        self.backbone = (
-            model.backbone.fused_for_inference() if model.config.freeze_backbone else model.backbone
-        )
+        self.backbone: nn.Module = model.backbone
+        if model.config.freeze_backbone:
+            fused = model.backbone.fused_for_inference()
+            traceable = trace_backbone and self.precision == "fp32"
+            self.backbone = fused.traced_for_inference(model.config.input_hw) if traceable else fused
 
     @property
     def config(self) -> IMDETRConfig:
