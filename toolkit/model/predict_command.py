@@ -14,13 +14,13 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from toolkit.errors import SceneError
+from toolkit.sim.cameras import VIEW_NAMES
 
 if TYPE_CHECKING:
     import numpy as np
 
     from toolkit.model.records import Prediction
 
-VIEW_CHOICES = ("front", "back", "left", "right")
 # One colour per entity type (RGB), the proposals in grey.
 TYPE_COLOURS = {
     "src": (230, 60, 40),
@@ -83,8 +83,8 @@ def predict(
 
         nametk predict --scene out/demo/scene --text "put the cat figure in the basket" --out pred.png
     """
-    if view not in VIEW_CHOICES:
-        raise SceneError(f"unknown view {view!r}: choose one of {', '.join(VIEW_CHOICES)}")
+    if view not in VIEW_NAMES:
+        raise SceneError(f"unknown view {view!r}: choose one of {', '.join(VIEW_NAMES)}")
     if not (scene / f"{view}.json").is_file():
         raise SceneError(f"{scene} holds no {view!r} view ({view}.json): write one with `nametk sim scene`")
     from toolkit.dataset.scene_files import read_view

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from toolkit.errors import RobotError, SceneError
+from toolkit.sim.cameras import VIEW_NAMES
 
 # Only for annotations: `nametk --help` must not load numpy's simulation stack, mujoco or cv2.
 if TYPE_CHECKING:
@@ -24,8 +25,6 @@ if TYPE_CHECKING:
     from toolkit.sim.scene import SceneSpec
     from toolkit.sim.world import World
 
-# Kept here (not imported from cameras.py) so the option's help text costs no import.
-VIEW_CHOICES = ("front", "back", "left", "right")
 
 VIDEO_SIZE = (320, 240)
 # MotionConfig.hook_every_steps (20) x timestep (2 ms): one frame per 40 ms of simulated time.
@@ -117,7 +116,7 @@ def pick_place(
     dst: Annotated[str | None, typer.Option(help="Catalog id of the destination (with --src).")] = None,
     video: Annotated[Path | None, typer.Option(help="Write an mp4 of the episode here.")] = None,
     view: Annotated[str | None, typer.Option(
-        help=f"Force the camera view the boxes come from ({', '.join(VIEW_CHOICES)}); default: the view "
+        help=f"Force the camera view the boxes come from ({', '.join(VIEW_NAMES)}); default: the view "
              "where the worse-seen of src and dst is seen best.")] = None,
 ) -> None:
     """Run one scripted pick-and-place in a seeded scene, given ground-truth boxes of src and dst.
@@ -127,8 +126,8 @@ def pick_place(
 
     Example: nametk sim pick-place --seed 3 --src cola_can --dst wooden_tray --video out/pp.mp4
     """
-    if view is not None and view not in VIEW_CHOICES:
-        raise SceneError(f"unknown view {view!r}; choose one of {', '.join(VIEW_CHOICES)}")
+    if view is not None and view not in VIEW_NAMES:
+        raise SceneError(f"unknown view {view!r}; choose one of {', '.join(VIEW_NAMES)}")
     import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
     from toolkit.sim.catalog import default_catalog
     from toolkit.sim.pickplace import run_scene_episode
