@@ -58,11 +58,10 @@ WITH_NAMING_NOTE = "BR uses I-MDETR's own box for name phrases; the paper's BR w
 TARGETS = {"ICR_all": 0.97, "PR_all": 0.90, "BR_unambiguous": 0.85, "latency_ms": 50.0}
 
 
-def _inputs(dataset: Dataset, condition: str) -> Iterator[tuple[Instruction, ViewFrame, np.ndarray]]:
-    """Each instruction with its view and the RGB-D proposals there."""
+def _views(dataset: Dataset, condition: str) -> Iterator[tuple[Instruction, ViewFrame]]:
+    """Each instruction with the view it is about."""
     for instruction in dataset.iter_instructions(condition=condition):
-        frame = dataset.view_frame(instruction.scene_id, instruction.view)
-        yield instruction, frame, propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+        yield instruction, dataset.view_frame(instruction.scene_id, instruction.view)
 
 
 def main() -> None:
@@ -78,7 +77,10 @@ def main() -> None:
     free = IMDETR(model.model, phrase_grammar=False, precision=args.precision)
     groups: dict[str, list[GroundingScore]] = defaultdict(list)
     latencies_ms = []
-    for instruction, frame, proposals in _inputs(dataset, args.condition):
+    proposals_of: list[np.ndarray] = []
+    for instruction, frame in _views(dataset, args.condition):
+        proposals = propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics)
+        proposals_of.append(proposals)
         start = time.perf_counter()
         prediction = model.predict(frame.rgb, frame.depth_m, instruction.text, proposals)
         latencies_ms.append(1000 * (time.perf_counter() - start))
@@ -87,10 +89,10 @@ def main() -> None:
         groups[instruction.ambiguity].append(score)
         if instruction.ambiguity != "unambiguous":
             groups["ambiguous"].append(score)
-    # A pass of its own: calls alternating between two predictors ran ~30% slower.
+    # A pass of its own, so that the latency above is that of one predictor called in turn.
     free_phrases_ok = [
         score_prediction(free.predict(frame.rgb, frame.depth_m, ins.text, props), ins, frame).phrases_ok
-        for ins, frame, props in _inputs(dataset, args.condition)
+        for (ins, frame), props in zip(_views(dataset, args.condition), proposals_of, strict=True)
     ]
     table = {
         name: {

@@ -10,8 +10,8 @@ program applies them first thing, before those imports:
   against 63 ms with PASSIVE.
 - ``OPENBLAS_NUM_THREADS=1``: after numpy's matrix products (the RGB-D
   proposals' table fit) OpenBLAS's second thread kept spinning on the other
-  core, so the I-MDETR predict that followed lost it: 71.4 instead of
-  57.5 ms, 137.7 instead of 74.7 ms of CPU (`bench/bench_imdetr_latency.py`).
+  core, so the I-MDETR predict that followed lost it: 52.7 instead of
+  39.1 ms, 103.7 instead of 54.4 ms of CPU (`bench/bench_imdetr_latency.py`).
 """
 
 from __future__ import annotations

@@ -70,7 +70,7 @@ def draw_prediction(rgb: np.ndarray, prediction: Prediction, proposals_xyxy: np.
 def predict(
     scene: Annotated[Path, typer.Option(help="scene folder written by `nametk sim scene`")],
     text: Annotated[str, typer.Option(help="the instruction")],
-    view: Annotated[str, typer.Option(help="camera: front, back, left or right")] = "front",
+    view: Annotated[str, typer.Option(help=f"camera: {', '.join(VIEW_NAMES)}")] = "front",
     checkpoint: Annotated[
         Path | None, typer.Option(help="I-MDETR checkpoint folder (default: the shipped one)")
     ] = None,
