@@ -52,3 +52,11 @@ class MatcherError(NametkError):
 
 class ConfigError(NametkError):
     """A configuration or pipeline file is invalid."""
+
+
+class RecordingError(NametkError):
+    """A trial recording cannot be written, read, verified or recovered."""
+
+
+class TrialError(NametkError):
+    """A trial or a run cannot be set up (bad pipeline, missing checkpoint, unknown eval set)."""
