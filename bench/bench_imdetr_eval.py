@@ -2,7 +2,7 @@
 
 The eval set (`nametk data eval-set`) has the paper's protocol: 20 scenes of
 6-8 objects, 15 instructions each, ~17% ambiguous, phrased with templates
-held out of training. Proposals come from RGB-D (toolkit.matcher.proposals),
+held out of training. Proposals come from RGB-D (toolkit.perception.proposals),
 as in every evaluation. Definitions: toolkit/evaluate/grounding.py (BR is
 plain IoU > 0.5 in pixels, top-1 phrase box per target role). Phrases are
 decoded under the instruction class's grammar (toolkit/model/phrase_decoding.py);
@@ -34,9 +34,9 @@ from toolkit.dataset.reader import Dataset, open_dataset
 from toolkit.evaluate.grounding import GroundingScore, score_prediction
 from toolkit.evaluate.statistics import Rate
 from toolkit.language.records import Instruction
-from toolkit.matcher.proposals import propose_boxes
 from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
 from toolkit.model.predict import IMDETR
+from toolkit.perception.proposals import propose_boxes
 from toolkit.sim.render import ViewFrame
 
 # Table I of the paper, manipulation process (percent).

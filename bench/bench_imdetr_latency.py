@@ -71,7 +71,6 @@ import numpy as np
 import torch
 
 from bench.machine import write_result
-from toolkit.matcher.proposals import propose_boxes
 from toolkit.model.config import IMDETRConfig
 from toolkit.model.decode import decode_prediction
 from toolkit.model.features import ImageFeatures, TextFeatures
@@ -80,6 +79,7 @@ from toolkit.model.precision import autocast, cpu_has_fast_bf16
 from toolkit.model.predict import IMDETR
 from toolkit.model.preprocess import check_proposals
 from toolkit.model.runtime import torch_threads
+from toolkit.perception.proposals import propose_boxes
 from toolkit.sim.cameras import Intrinsics
 
 WIDTH, HEIGHT, N_PROPOSALS = 640, 480, 16

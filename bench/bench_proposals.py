@@ -1,4 +1,4 @@
-"""Benchmark: RGB-D object proposals (toolkit/matcher/proposals.py) against sim ground truth.
+"""Benchmark: RGB-D object proposals (toolkit/perception/proposals.py) against sim ground truth.
 
 Evaluation-like scenes (`sample_scene(seed, catalog, object_range=(6, 8))`,
 seeds from EVAL_SEED_BASE), four views each. A ground-truth visible box is
@@ -21,7 +21,7 @@ import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 from bench.machine import write_result
 from toolkit.matcher.dataset import EVAL_SEED_BASE
 from toolkit.matcher.evaluation import box_iou
-from toolkit.matcher.proposals import propose
+from toolkit.perception.proposals import propose
 from toolkit.sim.catalog import default_catalog
 from toolkit.sim.render import SceneRenderer
 from toolkit.sim.scene import rebuild, sample_scene

@@ -46,8 +46,12 @@ class ModelError(NametkError):
     """Bad model input, or a checkpoint that cannot be loaded."""
 
 
-class MatcherError(NametkError):
-    """Bad matcher input (empty crop, unknown name) or a broken memory store."""
+class PerceptionError(NametkError):
+    """Bad perception input: images that disagree, no table plane, an empty crop."""
+
+
+class MatcherError(PerceptionError):
+    """Bad matcher input (unknown name, bad candidates) or a broken memory store."""
 
 
 class ConfigError(NametkError):

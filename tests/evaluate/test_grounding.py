@@ -8,7 +8,7 @@ from toolkit.evaluate.grounding import iou_xyxy, score_prediction
 from toolkit.language.records import EntitySpan, Instruction
 from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.sim.cameras import Intrinsics
-from toolkit.sim.render import ObjectBox, ViewFrame
+from toolkit.sim.render import ObjectBox, ViewFrame, make_frame
 
 TEXT = "put the red can on the tray"
 CAN, TRAY = (100.0, 100.0, 140.0, 180.0), (300.0, 200.0, 460.0, 300.0)
@@ -16,15 +16,8 @@ CAN, TRAY = (100.0, 100.0, 140.0, 180.0), (300.0, 200.0, 460.0, 300.0)
 
 def _frame() -> ViewFrame:
     boxes = (ObjectBox(0, "cola_can", CAN, 100, 1.0), ObjectBox(1, "wooden_tray", TRAY, 900, 1.0))
-    return ViewFrame(
-        view="front",
-        rgb=np.zeros((480, 640, 3), np.uint8),
-        depth_m=np.zeros((480, 640), np.float32),
-        instance_mask=np.zeros((480, 640), np.uint8),
-        boxes=boxes,
-        intrinsics=Intrinsics.from_fovy(640, 480, 45.0),
-        world_from_camera=np.eye(4),
-    )
+    return make_frame("front", np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640), np.float32),
+                      Intrinsics.from_fovy(640, 480, 45.0), np.eye(4), np.zeros((480, 640), np.uint8), boxes)
 
 
 def _instruction() -> Instruction:

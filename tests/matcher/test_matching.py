@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from tests.matcher.conftest import render
-from toolkit.errors import MatcherError
+from toolkit.errors import MatcherError, PerceptionError
 from toolkit.matcher.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_matcher, shipped_checkpoint_dir
 from toolkit.matcher.evaluation import box_iou
 from toolkit.matcher.matching import FewShotMatcher, MatchConfig
 from toolkit.matcher.memory import ObjectMemory
-from toolkit.matcher.proposals import Proposal, propose
+from toolkit.perception.proposals import Proposal, propose
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import ViewFrame
 
@@ -99,12 +99,12 @@ def test_unknown_names_and_empty_crops_are_errors(matcher: FewShotMatcher,
     frame = scene_with_both
     with pytest.raises(MatcherError, match="no object named 'Nobody'"):
         matcher.find("Nobody", frame.rgb, frame.depth_m, proposals_of(frame), intrinsics=frame.intrinsics)
-    with pytest.raises(MatcherError, match="empty crop"):
+    with pytest.raises(PerceptionError, match="empty crop"):
         matcher.memorise("Quacky", frame.rgb, frame.depth_m, (100, 100, 100, 180),
                          intrinsics=frame.intrinsics)
-    with pytest.raises(MatcherError, match="empty crop"):
+    with pytest.raises(PerceptionError, match="empty crop"):
         matcher.memorise("Quacky", frame.rgb, frame.depth_m, (700, 10, 760, 60), intrinsics=frame.intrinsics)
-    with pytest.raises(MatcherError, match="empty crop"):
+    with pytest.raises(PerceptionError, match="empty crop"):
         # A box on the background above the table: no depth reading, nothing to remember.
         matcher.memorise("Quacky", frame.rgb, np.zeros_like(frame.depth_m), (200, 200, 260, 260),
                          intrinsics=frame.intrinsics)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from toolkit.errors import MatcherError
-from toolkit.matcher.crops import ObjectCrop
 from toolkit.matcher.memory import ObjectMemory, normalise_name
+from toolkit.perception.crops import ObjectCrop
 
 
 def make_crop(value: int) -> ObjectCrop:

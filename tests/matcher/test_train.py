@@ -59,7 +59,7 @@ def test_train_resume_and_load(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="same step count"):
         train_matcher(longer, tmp_path, seed=1, progress=False, resume=True)
     embedder = load_embedder(tmp_path)
-    from toolkit.matcher.crops import ObjectCrop
+    from toolkit.perception.crops import ObjectCrop
 
     mask = np.ones((30, 30), dtype=bool)
     crop = ObjectCrop(rgb=np.full((30, 30, 3), 200, np.uint8), depth_m=np.full((30, 30), 0.9, np.float32),

@@ -52,8 +52,8 @@ def test_missing_or_foreign_checkpoint_is_a_model_error(tmp_path: Path) -> None:
 
 def test_the_shipped_checkpoint_loads_by_default_and_reads_an_instruction() -> None:
     import toolkit.sim  # noqa: F401  (GL backend before mujoco)
-    from toolkit.matcher.proposals import propose_boxes
     from toolkit.model.checkpoint import load_checkpoint
+    from toolkit.perception.proposals import propose_boxes
     from toolkit.sim.catalog import default_catalog
     from toolkit.sim.render import SceneRenderer
     from toolkit.sim.scene import rebuild, sample_scene

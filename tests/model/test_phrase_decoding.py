@@ -107,3 +107,42 @@ def test_too_short_for_the_grammar_falls_back_to_the_free_reading() -> None:
     text = "cup"
     assert _read(text, _pieces(text), _probs(["B-src"]), "pick-and-place") == [("src", "cup")]
     assert decode_phrases(_probs([]), (None, None), "", "pick-and-place") == []
+
+
+def test_a_name_never_keeps_the_punctuation_around_it_in_any_script() -> None:
+    from toolkit.language.names import NameBank
+
+    bank = NameBank.from_rng(np.random.default_rng(0))
+    one_per_source = {e.source: e.name for e in bank.entries}
+    assert len(one_per_source) >= 10  # every locale of the bank, plus the composed kinds
+    for name in one_per_source.values():
+        text = f"This one is «{name}», remember that."
+        words = text.split(" ")
+        # Each space-separated word is one token, but the guillemets and the comma are tokens
+        # of their own, tagged as if the name ran over them.
+        spans: list[CharSpan] = [None]
+        tags: list[dict[str, float] | str] = []
+        pos = 0
+        first_name_word, last_name_word = 3, 3 + len(name.split(" ")) - 1
+        for k, word in enumerate(words):
+            if k == first_name_word:
+                spans += [(pos, pos + 1), (pos + 1, pos + len(word))]
+                tags += ["B-name", "I-name"]
+            elif k == last_name_word and k != first_name_word:
+                spans += [(pos, pos + len(word) - 2), (pos + len(word) - 2, pos + len(word))]
+                tags += ["I-name", "I-name"]
+            elif first_name_word < k < last_name_word:
+                spans.append((pos, pos + len(word)))
+                tags.append("I-name")
+            else:
+                spans.append((pos, pos + len(word)))
+                tags.append("B-object_to_be_named" if k == 0 else "I-object_to_be_named" if k == 1 else "O")
+            pos += len(word) + 1
+        if first_name_word == last_name_word:  # «Name», -> «  Name  », as three tokens
+            start = text.index("«")
+            spans[4:6] = [(start, start + 1), (start + 1, start + 1 + len(name)),
+                          (start + 1 + len(name), start + 3 + len(name))]
+            tags[3:5] = ["B-name", "I-name", "I-name"]
+        spans.append(None)
+        read = _read(text, tuple(spans), _probs(tags), "naming-object")
+        assert ("name", name) in read, (name, read)

@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 from toolkit.errors import NametkError
 from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.catalog import default_catalog
-from toolkit.sim.pickplace import EpisodeConfig, Perceived, best_view, run_pick_place, run_scene_episode
+from toolkit.sim.pickplace import Box, EpisodeConfig, Perceived, best_view, run_pick_place, run_scene_episode
 from toolkit.sim.pickplace_command import pick_place, scene_for
-from toolkit.sim.render import SceneRenderer
+from toolkit.sim.render import SceneRenderer, ViewFrame
 from toolkit.sim.robot import SimRobot
 from toolkit.sim.scene import rebuild
 from toolkit.sim.skills import pick, target_points
@@ -63,12 +63,18 @@ def test_wrong_box_picks_the_wrong_object() -> None:
     dst_box = frame.box_of(dst)
     assert dst_box is not None
     start = world.data.xpos[world.instances[src].body_id].copy()
-    outcome = run_pick_place(world, frame, decoy.box_xyxy, dst_box.box_xyxy, src_index=src, dst_index=dst)
+    outcome = run_pick_place(world, _truth_seen(frame, decoy.box_xyxy, dst_box.box_xyxy), src_index=src,
+                             dst_index=dst)
     assert outcome.picked_label == decoy.index + 1
     assert outcome.held_index == decoy.index
     assert not outcome.success
     assert "table" in outcome.reason
     assert np.linalg.norm(world.data.xpos[world.instances[src].body_id] - start) < 0.01
+
+
+def _truth_seen(frame: ViewFrame, src_box: Box, dst_box: Box) -> Perceived:
+    """Boxes in `frame` with the sim's instance mask as the label image (these tests test the skills)."""
+    return Perceived(frame.observation, frame.instance_mask, src_box, dst_box)
 
 
 def _empty_table_box(frame: Any, size: int = 24) -> tuple[float, float, float, float]:
@@ -94,16 +100,16 @@ def test_a_failed_pick_is_retried_after_looking_again() -> None:
             again = renderer.render_view("front")
         seen_src, seen_dst = again.box_of(src), again.box_of(dst)
         assert seen_src is not None and seen_dst is not None
-        return Perceived(again, seen_src.box_xyxy, seen_dst.box_xyxy)
+        return _truth_seen(again, seen_src.box_xyxy, seen_dst.box_xyxy)
 
     # The first perception is wrong (an empty patch of table): the pick fails, the robot looks again.
     wrong = _empty_table_box(frame)
-    once = run_pick_place(rebuild(spec, catalog), frame, wrong, dst_box.box_xyxy, src_index=src,
+    once = run_pick_place(rebuild(spec, catalog), _truth_seen(frame, wrong, dst_box.box_xyxy), src_index=src,
                           dst_index=dst, config=EpisodeConfig(pick_attempts=1), reperceive=look_again)
     assert not once.success and once.reason == "robot error during pick" and once.pick_attempts == 1
     assert looks == []
-    outcome = run_pick_place(world, frame, wrong, dst_box.box_xyxy, src_index=src, dst_index=dst,
-                             reperceive=look_again)
+    outcome = run_pick_place(world, _truth_seen(frame, wrong, dst_box.box_xyxy), src_index=src,
+                             dst_index=dst, reperceive=look_again)
     assert looks == [1]
     assert outcome.pick_attempts == 2
     assert outcome.success, (outcome.reason, outcome.error)
@@ -115,7 +121,7 @@ def test_lifting_and_putting_back_is_not_success() -> None:
     assert box is not None
     robot = SimRobot(world)
     robot.unpark()
-    grasp = pick(robot, box.box_xyxy, frame)
+    grasp = pick(robot, box.box_xyxy, frame.observation, frame.instance_mask)
     lifted_z = world.data.xpos[world.instances[src].body_id][2]
     assert lifted_z > 0.05  # it really was lifted
     x, y, z = grasp.position_m
@@ -179,7 +185,7 @@ def test_box_label_is_the_boxed_object_not_a_nearer_occluder() -> None:
         frame = renderer.render_view("front")
     box = frame.box_of(src)
     assert box is not None
-    assert target_points(box.box_xyxy, frame).label == src + 1
+    assert target_points(box.box_xyxy, frame.observation, frame.instance_mask).label == src + 1
 
 
 def test_best_view_shows_both_objects_better_than_a_poor_forced_view() -> None:

@@ -28,7 +28,8 @@ def scene() -> tuple[World, ViewFrame]:
     with SceneRenderer(world, amodal=False) as renderer:
         camera = SimCamera(renderer, "front")
         assert isinstance(camera, Camera)
-        frame = camera.capture()
+        assert not hasattr(camera.capture(), "instance_mask")  # a camera gives no simulator truth
+        frame = camera.capture_with_truth()
     return world, frame
 
 
@@ -81,9 +82,9 @@ def test_box_without_object_pixels_raises(scene: tuple[World, ViewFrame]) -> Non
     else:
         pytest.fail("no empty patch found")
     with pytest.raises(RobotError, match="contains no object pixels"):
-        target_points(box, frame)
+        target_points(box, frame.observation, frame.instance_mask)
     with pytest.raises(RobotError, match="outside"):
-        target_points((700.0, 10.0, 720.0, 30.0), frame)
+        target_points((700.0, 10.0, 720.0, 30.0), frame.observation, frame.instance_mask)
 
 
 def test_grasp_is_centred_on_the_boxed_object(scene: tuple[World, ViewFrame]) -> None:
@@ -92,7 +93,7 @@ def test_grasp_is_centred_on_the_boxed_object(scene: tuple[World, ViewFrame]) ->
         inst = world.instances[box.index]
         if not default_catalog()[inst.catalog_id].graspable or box.visible_fraction < 0.9:
             continue
-        target = target_points(box.box_xyxy, frame)
+        target = target_points(box.box_xyxy, frame.observation, frame.instance_mask)
         assert target.label == inst.label
         grasp = plan_grasp(target.points_m, SkillConfig())
         true_xy = world.data.xpos[inst.body_id][:2]
@@ -105,6 +106,6 @@ def test_proposal_labels_may_replace_the_instance_mask(scene: tuple[World, ViewF
     _, frame = scene
     box = frame.boxes[0]
     relabelled = np.where(frame.instance_mask == box.index + 1, 1000, 0).astype(np.int32)
-    target = target_points(box.box_xyxy, frame, relabelled)
+    target = target_points(box.box_xyxy, frame.observation, relabelled)
     assert target.label == 1000
     assert target.pixel_count == box.visible_px

@@ -17,6 +17,7 @@ from typing import Any
 
 from toolkit.errors import ConfigError
 from toolkit.sim.cameras import VIEW_NAMES
+from toolkit.tables import record_from_table
 
 GeneratorOptions = tuple[tuple[str, Any], ...]
 
@@ -78,24 +79,11 @@ class DatagenConfig:
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], *, source: str = "config") -> DatagenConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - known)
-        if unknown:
-            raise ConfigError(
-                f"{source}: unknown key(s) {', '.join(unknown)}; known keys: {', '.join(sorted(known))}"
-            )
-        values = dict(raw)
-        generator = values.pop("generator", {})
+        generator = raw.get("generator", {})
         if not isinstance(generator, Mapping):
             raise ConfigError(f"{source}: [generator] must be a table, got {type(generator).__name__}")
-        for key, value in values.items():
-            expected = type(getattr(cls, key))
-            if expected is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
-                raise ConfigError(f"{source}: {key} must be {expected.__name__}, got {value!r}")
-            values[key] = value
-        return cls(**values, generator=tuple(sorted(dict(generator).items())))
+        values = {**raw, "generator": tuple(sorted(dict(generator).items()))}
+        return record_from_table(cls, values, where=source, skip=("generator",))
 
     def replace(self, **changes: Any) -> DatagenConfig:
         """A copy with the given fields changed (None values are ignored: CLI options not given)."""

@@ -19,7 +19,7 @@ from toolkit.dataset import images
 from toolkit.dataset.layout import SCENE_SPEC, view_files
 from toolkit.errors import DatasetError
 from toolkit.sim.cameras import Intrinsics
-from toolkit.sim.render import ObjectBox, ViewFrame
+from toolkit.sim.render import ObjectBox, ViewFrame, make_frame
 from toolkit.sim.scene import SceneSpec
 
 
@@ -85,14 +85,14 @@ def read_view(root: Path, scene_rel: str, view: str) -> ViewFrame:
     """Load one stored view as a ViewFrame (depth to within 1 mm of what was rendered)."""
     meta = read_view_meta(root, scene_rel, view)
     paths = view_files(scene_rel, view)
-    return ViewFrame(
-        view=view,
-        rgb=images.read_rgb(root / paths["rgb"]),
-        depth_m=images.read_depth(root / paths["depth"]),
-        instance_mask=images.read_mask(root / paths["mask"]),
-        boxes=boxes_from_meta(meta),
-        intrinsics=intrinsics_from_meta(meta),
-        world_from_camera=np.asarray(meta["world_from_camera"], dtype=np.float64),
+    return make_frame(
+        view,
+        images.read_rgb(root / paths["rgb"]),
+        images.read_depth(root / paths["depth"]),
+        intrinsics_from_meta(meta),
+        np.asarray(meta["world_from_camera"], dtype=np.float64),
+        images.read_mask(root / paths["mask"]),
+        boxes_from_meta(meta),
     )
 
 

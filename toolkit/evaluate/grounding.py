@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from toolkit.language.records import Instruction
 from toolkit.model.records import Prediction, TypedPhrase
-from toolkit.sim.render import ViewFrame
+from toolkit.sim.render import ViewFrame, ViewTruth
 
 IOU_THRESHOLD = 0.5
 
@@ -68,8 +68,10 @@ def best_phrase(prediction: Prediction, role: str, *, name_may_serve: bool) -> T
     return max(found, key=lambda p: p.score, default=None)
 
 
-def score_prediction(prediction: Prediction, instruction: Instruction, frame: ViewFrame) -> GroundingScore:
-    """ICR/PR/BR outcomes of one prediction (see the module docstring for the definitions)."""
+def score_prediction(
+    prediction: Prediction, instruction: Instruction, frame: ViewTruth | ViewFrame
+) -> GroundingScore:
+    """ICR/PR/BR outcomes of one prediction against the view's truth (see the module docstring)."""
     extracted = {(p.start, p.end, p.entity_type) for p in prediction.phrases}
     wanted = {(s.start, s.end, s.entity_type) for s in instruction.spans}
     roles = target_roles(instruction)

@@ -1,7 +1,6 @@
 """Few-shot matching of named objects: RGB-D proposals, crop embeddings, a persistent memory.
 
-- proposals.py: `propose(rgb, depth_m, intrinsics)` -> object proposals (boxes + masks), no sim truth.
-- crops.py: the RGB-D crop of one object and the network input made from it.
+- (the RGB-D proposals and object crops it uses are `toolkit.perception`'s)
 - memory.py: `ObjectMemory`, named objects and their views in SQLite.
 - network.py / embedders.py: the ArcFace-trained embedding net; the EfficientNet-Lite0 baseline.
 - matching.py: `FewShotMatcher.memorise` / `.find` (SVM over memorised views vs the scene).
@@ -13,23 +12,15 @@ Importing this package loads neither torch nor mujoco.
 """
 
 from toolkit.matcher.checkpoint import load_matcher
-from toolkit.matcher.crops import ObjectCrop, crop_object
 from toolkit.matcher.matching import FewShotMatcher, MatchConfig, MatchResult
 from toolkit.matcher.memory import MemorisedView, ObjectMemory, normalise_name
-from toolkit.matcher.proposals import Proposal, ProposalConfig, propose, propose_boxes
 
 __all__ = [
     "FewShotMatcher",
     "MatchConfig",
     "MatchResult",
     "MemorisedView",
-    "ObjectCrop",
     "ObjectMemory",
-    "Proposal",
-    "ProposalConfig",
-    "crop_object",
     "load_matcher",
     "normalise_name",
-    "propose",
-    "propose_boxes",
 ]

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolkit.matcher.crops import crop_object, crop_tensor
-from toolkit.matcher.proposals import Proposal, propose
+from toolkit.perception.crops import crop_object, crop_tensor
+from toolkit.perception.proposals import Proposal, propose
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +168,7 @@ def _matched(proposals: Sequence[Proposal], instance_mask: np.ndarray) -> list[t
 
 
 def _empty() -> CropSet:
-    from toolkit.matcher.crops import CROP_CHANNELS, CROP_SIZE, N_SCALARS
+    from toolkit.perception.crops import CROP_CHANNELS, CROP_SIZE, N_SCALARS
 
     return CropSet(inputs=np.zeros((0, CROP_CHANNELS, CROP_SIZE, CROP_SIZE), np.uint8),
                    scalars=np.zeros((0, N_SCALARS), np.float32),

@@ -15,8 +15,8 @@ import torch
 import torch.nn.functional as F
 
 from toolkit.errors import ModelError
-from toolkit.matcher.crops import ObjectCrop, stack_crops
 from toolkit.matcher.network import EmbeddingNet
+from toolkit.perception.crops import ObjectCrop, stack_crops
 
 # Objects cover 30-150 px in a 640x480 view: 128 px keeps their detail at a third of 224's cost.
 BASELINE_INPUT_PX = 128

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.errors import SceneError
-from toolkit.matcher.crops import ObjectCrop, crop_object
 from toolkit.matcher.dataset import EVAL_SEED_BASE
-from toolkit.matcher.proposals import Proposal, propose
+from toolkit.perception.crops import ObjectCrop, crop_object
+from toolkit.perception.proposals import Proposal, propose
 from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import SceneRenderer, ViewFrame

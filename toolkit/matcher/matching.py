@@ -26,9 +26,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from toolkit.errors import MatcherError
-from toolkit.matcher.crops import ObjectCrop, crop_object
 from toolkit.matcher.memory import MemorisedView, ObjectMemory
-from toolkit.matcher.proposals import Proposal
+from toolkit.perception.crops import ObjectCrop, crop_object
+from toolkit.perception.proposals import Proposal
 from toolkit.sim.cameras import Intrinsics
 
 if TYPE_CHECKING:

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import MatcherError
-from toolkit.matcher.crops import ObjectCrop
+from toolkit.perception.crops import ObjectCrop
 
 log = logging.getLogger(__name__)
 

@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from toolkit.matcher.crops import CROP_CHANNELS, N_SCALARS
+from toolkit.perception.crops import CROP_CHANNELS, N_SCALARS
 
 
 @dataclass(frozen=True)

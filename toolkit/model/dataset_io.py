@@ -1,6 +1,6 @@
 """Grounding samples for training, streamed from a dataset folder (toolkit.dataset).
 
-Proposals come from RGB-D alone (`toolkit.matcher.proposals`), as at
+Proposals come from RGB-D alone (`toolkit.perception.proposals`), as at
 inference: the model never sees ground-truth boxes as queries. The split is
 by scene, so no image is in both: every `VAL_EVERY`-th scene (by the digits
 of its id) is validation.
@@ -27,7 +27,7 @@ class GroundingStream:
 
     def __iter__(self) -> Iterator[GroundingSample]:
         from toolkit.dataset.reader import open_dataset
-        from toolkit.matcher.proposals import propose_boxes
+        from toolkit.perception.proposals import propose_boxes
 
         dataset = open_dataset(self.data_dir)
         return dataset.to_grounding_samples(propose=propose_boxes, scenes=self.keep)

@@ -48,12 +48,15 @@ def decode_prediction(
     temperature: float,
     truncated: bool,
     phrase_grammar: bool = True,
+    query_sources: np.ndarray | None = None,
 ) -> Prediction:
     """Prediction for image ``i`` of a batch of `IMDETRModel.forward` outputs.
 
     ``phrase_grammar``: decode phrases under the predicted class's grammar
     (`toolkit.model.phrase_decoding`); False keeps only the word and BIO
-    constraints (for ablations).
+    constraints (for ablations). ``query_sources[k]``: the index, among the
+    proposals the caller gave, of the proposal query k started from; each
+    phrase then keeps it as ``proposal_index`` (None for learned queries).
     """
     n_tokens = len(char_spans)
     probs = outputs["class_logits"][i].float().softmax(-1)
@@ -68,6 +71,7 @@ def decode_prediction(
     for span in decode_phrases(tag_probs, char_spans, text, grammar_class):
         query, score = ground_tokens(coverage, span.token_indices)
         box = None if query < 0 else tuple(float(v) for v in boxes_px[query])
+        source = None if query < 0 or query_sources is None else int(query_sources[query])
         phrases.append(
             TypedPhrase(
                 text=text[span.start : span.end],
@@ -77,6 +81,7 @@ def decode_prediction(
                 score=span.score,
                 box_xyxy=box,  # type: ignore[arg-type]
                 box_score=score,
+                proposal_index=source,
             )
         )
     return Prediction(

@@ -201,8 +201,31 @@ def decode_phrases(
             best, emitted = total, found
     if not emitted:  # too few words for the class's phrases: fall back to the free reading
         _, emitted = _viterbi(*_free_automaton(len(ENTITY_TYPES)), scores, len(words))
-    phrases = _phrases(emitted)
+    phrases = [_trimmed(words, first, last, char_spans, text) + (k,) for first, last, k in _phrases(emitted)]
     return [_span(words, first, last, k, tag_probs, char_spans) for first, last, k in phrases]
+
+
+def _trimmed(
+    words: list[list[int]], first: int, last: int, char_spans: Sequence[CharSpan], text: str
+) -> tuple[int, int]:
+    """The phrase's word range without punctuation-only words at its edges.
+
+    A name is often followed by punctuation ("This one is Юлий, remember
+    that."), and a tag that runs one word too far would make the name
+    "Юлий," and every later use of it fail. Punctuation inside a phrase
+    ("O'Neil") stays.
+    """
+
+    def is_punctuation(w: int) -> bool:
+        a, b = char_spans[words[w][0]], char_spans[words[w][-1]]
+        assert a is not None and b is not None
+        return not any(ch.isalnum() for ch in text[a[0] : b[1]])
+
+    while last > first and is_punctuation(last):
+        last -= 1
+    while first < last and is_punctuation(first):
+        first += 1
+    return first, last
 
 
 def _span(

@@ -32,7 +32,7 @@ from toolkit.model.features import (
 )
 from toolkit.model.imdetr import IMDETRModel
 from toolkit.model.precision import resolve_precision
-from toolkit.model.preprocess import check_depth, check_proposals, check_rgb
+from toolkit.model.preprocess import check_depth, check_rgb, checked_proposals
 from toolkit.model.records import Prediction
 from toolkit.model.runtime import keep_freed_memory, torch_threads
 
@@ -169,23 +169,28 @@ class IMDETR:
                 results[i] = pred
         return [r for r in results if r is not None]
 
-    def _proposals(self, rgb: np.ndarray, depth: np.ndarray, given: np.ndarray | None) -> np.ndarray:
+    def _proposals(
+        self, rgb: np.ndarray, depth: np.ndarray, given: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The queries' normalised boxes and the input proposal each stands for (None: learned queries)."""
         height, width = rgb.shape[:2]
         if self.config.query_mode == "learned":
-            return np.zeros((0, 4), dtype=np.float32)
+            return np.zeros((0, 4), dtype=np.float32), None
         if given is None:
             if self.proposal_fn is None:
                 raise ModelError("no proposals given and the predictor has no proposal_fn")
             given = np.asarray(self.proposal_fn(rgb, depth), dtype=np.float32).reshape(-1, 4)
-        return check_proposals(given, width, height, self.config.num_queries)
+        return checked_proposals(given, width, height, self.config.num_queries)
 
     @torch.inference_mode()
-    def _run(self, todo: list[tuple[int, np.ndarray, np.ndarray, str, np.ndarray]]) -> list[Prediction]:
+    def _run(
+        self, todo: list[tuple[int, np.ndarray, np.ndarray, str, tuple[np.ndarray, np.ndarray | None]]]
+    ) -> list[Prediction]:
         rgbs = [t[1] for t in todo]
         texts = [t[3] for t in todo]
         images, text_feats = self.encode(rgbs, [t[2] for t in todo], texts)
         with torch_threads(self.stage_threads or 0):
-            outputs = self.forward(images, text_feats, [t[4] for t in todo])
+            outputs = self.forward(images, text_feats, [t[4][0] for t in todo])
         return [
             decode_prediction(
                 outputs,
@@ -196,6 +201,7 @@ class IMDETR:
                 temperature=self.config.temperature,
                 truncated=text_feats[k].truncated,
                 phrase_grammar=self.phrase_grammar,
+                query_sources=todo[k][4][1],
             )
             for k in range(len(todo))
         ]

@@ -1,7 +1,7 @@
 """`nametk predict`: the shipped I-MDETR on one view of a scene folder, as JSON and an overlay.
 
 The scene folder is what `nametk sim scene` writes. Proposals come from the
-view's RGB-D (`toolkit.matcher.proposals`), as in every evaluation: the
+view's RGB-D (`toolkit.perception.proposals`), as in every evaluation: the
 scene's ground-truth boxes are never read.
 """
 
@@ -88,8 +88,8 @@ def predict(
     if not (scene / f"{view}.json").is_file():
         raise SceneError(f"{scene} holds no {view!r} view ({view}.json): write one with `nametk sim scene`")
     from toolkit.dataset.scene_files import read_view
-    from toolkit.matcher.proposals import propose_boxes
     from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
+    from toolkit.perception.proposals import propose_boxes
 
     frame = read_view(scene.parent, scene.name, view)
     proposals = propose_boxes(

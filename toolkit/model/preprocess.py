@@ -67,9 +67,17 @@ def check_proposals(proposals_xyxy: object, width: int, height: int, max_count: 
     Boxes are clipped to the image; those with no area left are dropped.
     Only the first ``max_count`` are kept (the proposal function's order).
     """
+    return checked_proposals(proposals_xyxy, width, height, max_count)[0]
+
+
+def checked_proposals(
+    proposals_xyxy: object, width: int, height: int, max_count: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """`check_proposals` and, for each kept box, its index in the input (int64): query k of the
+    model stands for input proposal ``indices[k]``."""
     boxes = np.asarray(proposals_xyxy, dtype=np.float32)
     if boxes.size == 0:
-        return np.zeros((0, 4), dtype=np.float32)
+        return np.zeros((0, 4), dtype=np.float32), np.zeros((0,), dtype=np.int64)
     if boxes.ndim != 2 or boxes.shape[1] != 4:
         raise InputShapeError("proposals_xyxy", "shape (N, 4) pixel xyxy", boxes.shape)
     if not np.isfinite(boxes).all():
@@ -78,11 +86,10 @@ def check_proposals(proposals_xyxy: object, width: int, height: int, max_count: 
     keep = (clipped[:, 2] - clipped[:, 0] >= 1) & (clipped[:, 3] - clipped[:, 1] >= 1)
     if not keep.all():
         log.debug("dropped %d proposals with no area inside the image", int((~keep).sum()))
-    clipped = clipped[keep]
-    if len(clipped) > max_count:
-        log.debug("using the first %d of %d proposals", max_count, len(clipped))
-        clipped = clipped[:max_count]
-    return normalise_xyxy(clipped, width, height)
+    indices = np.flatnonzero(keep)[:max_count]
+    if keep.sum() > max_count:
+        log.debug("using the first %d of %d proposals", max_count, int(keep.sum()))
+    return normalise_xyxy(clipped[indices], width, height), indices.astype(np.int64)
 
 
 def image_tensor(rgb: np.ndarray, input_hw: tuple[int, int]) -> torch.Tensor:

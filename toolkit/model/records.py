@@ -100,6 +100,10 @@ class TypedPhrase:
     score: mean probability of the phrase's BIO tags, in [0, 1].
     box_xyxy: pixel ``xyxy`` box of the best-covering query, None if no query.
     box_score: soft-token/alignment mass of that query on the span, in [0, 1].
+    proposal_index: the index, among the proposals given to `predict`, of the
+        proposal that query started from (None with learned queries or no
+        box). A trial picks and memorises with that proposal's mask, so no
+        box is matched back to a proposal by overlap.
     """
 
     text: str
@@ -109,6 +113,7 @@ class TypedPhrase:
     score: float
     box_xyxy: tuple[float, float, float, float] | None
     box_score: float
+    proposal_index: int | None = None
 
 
 @dataclass(frozen=True)

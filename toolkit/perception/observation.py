@@ -11,6 +11,7 @@ MuJoCo being there.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,3 +36,27 @@ class Observation:
     intrinsics: Intrinsics
     world_from_camera: np.ndarray
     time_ns: int = 0
+
+
+# Depth cameras (RealSense z16) and our recordings give whole millimetres.
+DEPTH_UNIT_M = 0.001  # a millimetre
+
+
+def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
+    """(H, W) uint16 millimetres of metric depth (0 stays 0 = no reading; beyond 65.535 m -> 0)."""
+    mm = np.rint(np.nan_to_num(depth_m, nan=0.0, posinf=0.0, neginf=0.0) / DEPTH_UNIT_M)
+    mm[(mm < 0) | (mm > np.iinfo(np.uint16).max)] = 0
+    return mm.astype(np.uint16)
+
+
+def depth_from_millimetres(depth_mm: np.ndarray) -> np.ndarray:
+    """(H, W) float32 metres of uint16 millimetres; `depth_from_millimetres(depth_to_millimetres(d))`
+    is what a millimetre depth camera would have given, and is a fixed point of the pair."""
+    return depth_mm.astype(np.float32) / np.float32(1000.0)
+
+
+def quantised(observation: Observation) -> Observation:
+    """The observation with its depth at whole millimetres, as a depth camera gives it and as a
+    recording stores it, so that a replay sees exactly what the models saw."""
+    depth = depth_from_millimetres(depth_to_millimetres(observation.depth_m))
+    return dataclasses.replace(observation, depth_m=depth)

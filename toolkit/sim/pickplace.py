@@ -7,9 +7,11 @@ a way the robot can tell (no object in the box, the fingers close on
 nothing, the object slips out while lifting, no arm pose for the grasp)
 is retried: the arm retreats out of view, the
 scene is perceived again (`reperceive`) and the pick starts over, up to
-`EpisodeConfig.pick_attempts` times in all. Boxes are pixel `xyxy`
-in the view `frame` they were perceived in (its depth, camera and label image
-are what the skills use).
+`EpisodeConfig.pick_attempts` times in all. The episode sees only a
+`Perceived`: an observation, a label image and pixel `xyxy` boxes in it;
+the world is stepped and judged, never looked at. `run_scene_episode` and
+`ground_truth_boxes` are the ground-truth stand-in for perception used by the
+pick-and-place benchmark, and say so.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import RobotError
+from toolkit.perception.observation import Observation
 from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import SceneRenderer, ViewFrame
@@ -51,12 +54,13 @@ class EpisodeConfig:
 
 @dataclass(frozen=True)
 class Perceived:
-    """What perception gives an episode: a frame and the src/dst boxes in it (labels: see `skills.pick`)."""
+    """What perception gives an episode: an observation, its label image (see `skills.pick`) and
+    the src/dst boxes in it."""
 
-    frame: ViewFrame
+    observation: Observation
+    labels: np.ndarray
     src_box_xyxy: Box
     dst_box_xyxy: Box
-    labels: np.ndarray | None = None
 
 
 # Looks at the scene again after a failed grasp (the arm is parked, out of view).
@@ -95,8 +99,7 @@ class PickPlaceOutcome:
         return asdict(self)
 
 
-def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xyxy: Box, *,
-                   src_index: int, dst_index: int, labels: np.ndarray | None = None,
+def run_pick_place(world: World, perceived: Perceived, *, src_index: int, dst_index: int,
                    config: EpisodeConfig | None = None, hook: StepHook | None = None,
                    reperceive: Reperceive | None = None) -> PickPlaceOutcome:
     """Run one episode in `world` (mutated: physics steps). src/dst_index are the ground-truth
@@ -106,7 +109,7 @@ def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xy
     wall0, cpu0, sim0 = time.perf_counter(), time.process_time(), world.data.time
     robot = SimRobot(world, motion=cfg.motion, hook=hook)
     stage, picked, placed, held, attempts = "pick", None, None, None, 0
-    seen = Perceived(frame, src_box_xyxy, dst_box_xyxy, labels)
+    seen = perceived
 
     def outcome(success: bool, reason: str, error: str = "",
                 position: tuple[float, float, float] | None = None) -> PickPlaceOutcome:
@@ -114,7 +117,7 @@ def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xy
                                 dst_index=dst_index, picked_label=picked, placed_label=placed,
                                 held_index=held, sim_s=world.data.time - sim0,
                                 wall_s=time.perf_counter() - wall0, cpu_s=time.process_time() - cpu0,
-                                src_position_m=position, error=error, view=seen.frame.view,
+                                src_position_m=position, error=error, view=seen.observation.view,
                                 pick_attempts=attempts)
 
     try:
@@ -122,7 +125,7 @@ def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xy
         while True:
             attempts += 1
             try:
-                grasp = pick(robot, seen.src_box_xyxy, seen.frame, seen.labels, config=cfg.skills)
+                grasp = pick(robot, seen.src_box_xyxy, seen.observation, seen.labels, config=cfg.skills)
                 break
             except RobotError as exc:
                 if reperceive is None or attempts >= cfg.pick_attempts:
@@ -134,7 +137,7 @@ def run_pick_place(world: World, frame: ViewFrame, src_box_xyxy: Box, dst_box_xy
         picked, held = grasp.label, held_instance(world, robot)
         _check_time(world, sim0, cfg.max_sim_s, "the pick")
         stage = "place"
-        placement = place(robot, seen.dst_box_xyxy, seen.frame, grasp, seen.labels, config=cfg.skills)
+        placement = place(robot, seen.dst_box_xyxy, seen.observation, grasp, seen.labels, config=cfg.skills)
         placed = placement.label
         if cfg.park_after:
             robot.park()
@@ -221,12 +224,14 @@ def run_scene_episode(spec: SceneSpec, catalog: Catalog, *, src_index: int, dst_
             return ground_truth_boxes(renderer.render_view(frame.view), spec, src_index, dst_index)
 
     hook = hook_factory(world, frame.view) if hook_factory is not None else None
-    return world, run_pick_place(world, frame, seen.src_box_xyxy, seen.dst_box_xyxy, src_index=src_index,
-                                 dst_index=dst_index, config=config, hook=hook, reperceive=look_again)
+    return world, run_pick_place(world, seen, src_index=src_index, dst_index=dst_index, config=config,
+                                 hook=hook, reperceive=look_again)
 
 
 def ground_truth_boxes(frame: ViewFrame, spec: SceneSpec, src_index: int, dst_index: int) -> Perceived:
-    """The src and dst boxes seen in `frame`, from the sim's masks; RobotError if either is not seen."""
+    """The src and dst boxes seen in `frame`, from the sim's masks, with the sim's instance mask as
+    the label image: the oracle that stands in for perception in the ground-truth benchmark.
+    RobotError if either is not seen."""
     boxes = {}
     for role, index in (("src", src_index), ("dst", dst_index)):
         box = frame.box_of(index)
@@ -234,4 +239,4 @@ def ground_truth_boxes(frame: ViewFrame, spec: SceneSpec, src_index: int, dst_in
             raise RobotError(f"the {role} object {index} ({spec.objects[index].catalog_id}) is not visible "
                              f"in the {frame.view!r} view")
         boxes[role] = box.box_xyxy
-    return Perceived(frame, boxes["src"], boxes["dst"])
+    return Perceived(frame.observation, frame.truth.instance_mask, boxes["src"], boxes["dst"])

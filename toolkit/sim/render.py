@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import RenderError
+from toolkit.perception.observation import Observation
 from toolkit.sim.cameras import VIEW_NAMES, Intrinsics, world_from_camera
 from toolkit.sim.gl import select_gl_backend
 from toolkit.sim.world import World
@@ -50,24 +51,68 @@ class ObjectBox:
 
 
 @dataclass(frozen=True)
-class ViewFrame:
-    """One camera's observation of the scene.
-
-    rgb (H, W, 3) uint8; depth_m (H, W) float32 metres, 0 = no reading;
-    instance_mask (H, W) uint8: object k is k + 1, robot 255, else 0;
-    world_from_camera 4x4 in the OpenCV convention (x right, y down, z forward).
-    """
+class ViewTruth:
+    """What only the simulator knows about one view: instance_mask (H, W) uint8 (object k is
+    k + 1, robot 255, else 0) and the objects' visible boxes. Only the judge reads it."""
 
     view: str
-    rgb: np.ndarray
-    depth_m: np.ndarray
     instance_mask: np.ndarray
     boxes: tuple[ObjectBox, ...]
-    intrinsics: Intrinsics
-    world_from_camera: np.ndarray
 
     def box_of(self, index: int) -> ObjectBox | None:
         return next((b for b in self.boxes if b.index == index), None)
+
+
+@dataclass(frozen=True)
+class ViewFrame:
+    """One rendered view: the camera's `observation` and the simulator's `truth`, kept apart.
+
+    Datasets and benchmarks hold both; trials, skills and models take only the
+    observation, so they cannot reach the truth by accident. The read-only
+    shortcuts below serve the dataset code.
+    """
+
+    observation: Observation
+    truth: ViewTruth
+
+    @property
+    def view(self) -> str:
+        return self.observation.view
+
+    @property
+    def rgb(self) -> np.ndarray:
+        return self.observation.rgb
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        return self.observation.depth_m
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self.observation.intrinsics
+
+    @property
+    def world_from_camera(self) -> np.ndarray:
+        return self.observation.world_from_camera
+
+    @property
+    def instance_mask(self) -> np.ndarray:
+        return self.truth.instance_mask
+
+    @property
+    def boxes(self) -> tuple[ObjectBox, ...]:
+        return self.truth.boxes
+
+    def box_of(self, index: int) -> ObjectBox | None:
+        return self.truth.box_of(index)
+
+
+def make_frame(view: str, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics,
+               world_from_camera: np.ndarray, instance_mask: np.ndarray,
+               boxes: tuple[ObjectBox, ...], *, time_ns: int = 0) -> ViewFrame:
+    """A ViewFrame from its parts (the observation's, then the truth's)."""
+    return ViewFrame(Observation(view, rgb, depth_m, intrinsics, world_from_camera, time_ns),
+                     ViewTruth(view, instance_mask, boxes))
 
 
 def boxes_from_mask(mask: np.ndarray, labels: Sequence[int]) -> dict[int, tuple[tuple[float, ...], int]]:
@@ -119,10 +164,13 @@ class SceneRenderer:
     def render_views(self, views: Sequence[str] = VIEW_NAMES) -> list[ViewFrame]:
         return [self.render_view(v) for v in views]
 
-    def render_rgb(self, view: str) -> np.ndarray:
-        """Only the RGB image (the benchmarked hot path of data generation)."""
+    def render_rgb(self, view: str, *, shadows: bool = True) -> np.ndarray:
+        """Only the RGB image (the benchmarked hot path of data generation); `shadows=False` renders
+        about 3x faster at 320x240 (films for people, not training images)."""
         r = self._renderer
         r.update_scene(self.world.data, camera=view)
+        if not shadows:
+            r.scene.flags[self._mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         return r.render().copy()
 
     def render_view(self, view: str) -> ViewFrame:
@@ -138,15 +186,8 @@ class SceneRenderer:
         r.disable_depth_rendering()
         depth[depth > MAX_DEPTH_M] = 0.0
         mask = self._segment(r, view)
-        return ViewFrame(
-            view=view,
-            rgb=rgb,
-            depth_m=depth,
-            instance_mask=mask,
-            boxes=self._boxes(mask, view),
-            intrinsics=self.intrinsics(view),
-            world_from_camera=self.world_from_camera(view),
-        )
+        return make_frame(view, rgb, depth, self.intrinsics(view), self.world_from_camera(view), mask,
+                          self._boxes(mask, view))
 
     def intrinsics(self, view: str) -> Intrinsics:
         fovy = float(self.world.model.cam(view).fovy[0])

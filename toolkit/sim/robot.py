@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from toolkit.errors import RobotError
+from toolkit.perception.observation import Observation
 from toolkit.sim.panda import END_EFFECTOR_SITE, FINGER_JOINTS, JOINT_NAMES
 from toolkit.sim.render import SceneRenderer, ViewFrame
 from toolkit.sim.world import ROBOT_LABEL, ROBOT_PARK_QPOS, ROBOT_PREFIX, World
@@ -86,9 +87,9 @@ class Robot(Protocol):
 
 @runtime_checkable
 class Camera(Protocol):
-    """A calibrated RGB-D camera with per-pixel instance labels."""
+    """A calibrated RGB-D camera: what it gives is an `Observation`, never the simulator's truth."""
 
-    def capture(self) -> ViewFrame: ...
+    def capture(self) -> Observation: ...
 
 
 @dataclass(frozen=True)
@@ -425,10 +426,17 @@ class SimRobot:
 
 
 class SimCamera:
-    """One named view of a world, rendered on demand; implements `Camera`."""
+    """One named view of a world, rendered on demand; implements `Camera`.
+
+    `capture` gives the observation only; `capture_with_truth` also gives the
+    simulator's masks and boxes, for the judge.
+    """
 
     def __init__(self, renderer: SceneRenderer, view: str) -> None:
         self.renderer, self.view = renderer, view
 
-    def capture(self) -> ViewFrame:
+    def capture(self) -> Observation:
+        return self.renderer.render_view(self.view).observation
+
+    def capture_with_truth(self) -> ViewFrame:
         return self.renderer.render_view(self.view)

@@ -1,8 +1,10 @@
 """Scripted pick and place from perceived boxes, depth and a segmentation.
 
 The skills see what perception sees: a pixel box `xyxy` in one view, that
-view's metric depth and camera, and a per-pixel integer label image (the
-simulator's instance mask, or proposal masks from RGB-D). Inside the box the
+view's `Observation` (metric depth and camera) and a per-pixel integer label
+image, always given by the caller: proposal masks from RGB-D in a trial
+(`toolkit.perception.labels`), the simulator's instance mask only in the
+ground-truth benchmark, which passes it on purpose. Inside the box the
 label covering the most pixels is the target (0 = background and 255 = robot
 are ignored), as the paper filters whole-scene grasps to the target's
 segment. A wrong box therefore gives a wrong pick: object ids never enter.
@@ -25,8 +27,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from toolkit.errors import RobotError
+from toolkit.perception.observation import Observation
 from toolkit.sim.cameras import backproject
-from toolkit.sim.render import ViewFrame
 from toolkit.sim.robot import MAX_OPENING_M, Robot
 from toolkit.sim.world import ROBOT_LABEL, TABLE_TOP_Z
 
@@ -124,27 +126,25 @@ class Placement:
     label: int = 0
 
 
-def target_points(box_xyxy: tuple[float, float, float, float], frame: ViewFrame,
-                  labels: np.ndarray | None = None, *, min_points: int = 20) -> TargetPoints:
+def target_points(box_xyxy: tuple[float, float, float, float], frame: Observation,
+                  labels: np.ndarray, *, min_points: int = 20) -> TargetPoints:
     """Back-projected points of the label that dominates `box_xyxy` (pixels) in `labels` (H, W).
 
-    `labels` defaults to the frame's instance mask. Raises RobotError when the
-    box holds no labelled pixel with a depth reading.
+    Raises RobotError when the box holds no labelled pixel with a depth reading.
     """
-    seg = frame.instance_mask if labels is None else labels
-    if seg.shape != frame.depth_m.shape:
-        raise RobotError(f"label image {seg.shape} does not match the depth image {frame.depth_m.shape}")
-    h, w = seg.shape
+    if labels.shape != frame.depth_m.shape:
+        raise RobotError(f"label image {labels.shape} does not match the depth image {frame.depth_m.shape}")
+    h, w = labels.shape
     x0, y0, x1, y1 = box_xyxy
     c0, r0 = max(0, math.floor(x0)), max(0, math.floor(y0))
     c1, r1 = min(w, math.ceil(x1)), min(h, math.ceil(y1))
     if c1 <= c0 or r1 <= r0:
         raise RobotError(f"box {_fmt_box(box_xyxy)} lies outside the {w}x{h} image of view {frame.view!r}")
-    crop = seg[r0:r1, c0:c1].astype(np.int64)
+    crop = labels[r0:r1, c0:c1].astype(np.int64)
     valid = (frame.depth_m[r0:r1, c0:c1] > 0) & ~np.isin(crop, IGNORED_LABELS)
     if not valid.any():
         raise RobotError(f"box {_fmt_box(box_xyxy)} in view {frame.view!r} contains no object pixels")
-    label = _box_label(seg, crop[valid], box_xyxy, min_points=min_points)
+    label = _box_label(labels, crop[valid], box_xyxy, min_points=min_points)
     keep = valid & (crop == label)
     # Back-project the box only: the full image is 300k points.
     depth = np.where(keep, frame.depth_m[r0:r1, c0:c1], 0.0)
@@ -367,8 +367,8 @@ def plan_place(points_m: np.ndarray, grasp: Grasp, config: SkillConfig) -> Place
                      extent=ext, inside=inside)
 
 
-def pick(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: ViewFrame,
-         labels: np.ndarray | None = None, *, config: SkillConfig | None = None) -> Grasp:
+def pick(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: Observation,
+         labels: np.ndarray, *, config: SkillConfig | None = None) -> Grasp:
     """Grasp the object that dominates `box_xyxy` in `frame` and lift it; returns the grasp used.
 
     Raises RobotError if the box holds no object, IK fails, the fingers
@@ -415,20 +415,18 @@ def retreat(robot: Robot, config: SkillConfig | None = None) -> None:
     robot.park()
 
 
-def other_points(frame: ViewFrame, label: int, labels: np.ndarray | None = None) -> np.ndarray:
+def other_points(frame: Observation, label: int, labels: np.ndarray) -> np.ndarray:
     """World points (M, 3) of every labelled pixel of the view but `label`'s (robot excluded)."""
-    seg = frame.instance_mask if labels is None else labels
-    keep = (frame.depth_m > 0) & ~np.isin(seg, IGNORED_LABELS) & (seg != label)
+    keep = (frame.depth_m > 0) & ~np.isin(labels, IGNORED_LABELS) & (labels != label)
     if not keep.any():
         return np.zeros((0, 3))
     pts = backproject(np.where(keep, frame.depth_m, 0.0), frame.intrinsics, frame.world_from_camera)[keep]
     return pts[np.isfinite(pts).all(axis=1)]
 
 
-def scene_top_z(frame: ViewFrame, labels: np.ndarray | None = None) -> float:
+def scene_top_z(frame: Observation, labels: np.ndarray) -> float:
     """The highest labelled point of the view (metres, world z), robot excluded; the support if none."""
-    seg = frame.instance_mask if labels is None else labels
-    keep = (frame.depth_m > 0) & ~np.isin(seg, IGNORED_LABELS)
+    keep = (frame.depth_m > 0) & ~np.isin(labels, IGNORED_LABELS)
     if not keep.any():
         return TABLE_TOP_Z
     pts = backproject(np.where(keep, frame.depth_m, 0.0), frame.intrinsics, frame.world_from_camera)[keep]
@@ -452,8 +450,8 @@ def _travel_to(robot: Robot, x: float, y: float, high_z: float, low_z: float, ya
     return heights[-1]
 
 
-def place(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: ViewFrame, grasp: Grasp,
-          labels: np.ndarray | None = None, *, config: SkillConfig | None = None) -> Placement:
+def place(robot: Robot, box_xyxy: tuple[float, float, float, float], frame: Observation, grasp: Grasp,
+          labels: np.ndarray, *, config: SkillConfig | None = None) -> Placement:
     """Put the object held by `grasp` at the centre of the destination that dominates `box_xyxy`.
 
     Moves above the destination, descends to the release height, opens and

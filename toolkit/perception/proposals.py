@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from toolkit.errors import MatcherError
+from toolkit.errors import PerceptionError
 from toolkit.sim.cameras import Intrinsics
 
 
@@ -56,9 +56,9 @@ class ProposalConfig:
 
     def __post_init__(self) -> None:
         if self.plane_stride < 1 or self.cluster_stride < 1:
-            raise MatcherError("proposal strides must be >= 1")
+            raise PerceptionError("proposal strides must be >= 1")
         if not 0 < self.min_height_m < self.max_height_m:
-            raise MatcherError("need 0 < min_height_m < max_height_m")
+            raise PerceptionError("need 0 < min_height_m < max_height_m")
 
 
 @dataclass(frozen=True)
@@ -149,14 +149,14 @@ def fit_table_plane(
     """RANSAC plane of the dominant support surface, refined by least squares.
 
     rays (H, W, 3): per-pixel camera-frame directions with z = 1, so that
-    point = depth * ray. Raises MatcherError when no plane is supported.
+    point = depth * ray. Raises PerceptionError when no plane is supported.
     """
     st = config.plane_stride
     z = depth_m[st // 2 :: st, st // 2 :: st]
     valid = z > 0
     points = (z[valid][:, None] * rays[st // 2 :: st, st // 2 :: st][valid]).astype(np.float64)
     if len(points) < 50:
-        raise MatcherError(f"only {len(points)} depth readings: cannot fit a table plane")
+        raise PerceptionError(f"only {len(points)} depth readings: cannot fit a table plane")
     rng = np.random.default_rng(config.seed)
     sample = points[rng.choice(len(points), size=min(config.ransac_points, len(points)), replace=False)]
     up_cam = None if world_from_camera is None else np.asarray(world_from_camera)[:3, :3].T @ [0.0, 0.0, 1.0]
@@ -172,11 +172,11 @@ def fit_table_plane(
 
 def _check_inputs(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> None:
     if depth_m.ndim != 2:
-        raise MatcherError(f"depth must be (H, W), got shape {depth_m.shape}")
+        raise PerceptionError(f"depth must be (H, W), got shape {depth_m.shape}")
     if rgb.shape[:2] != depth_m.shape:
-        raise MatcherError(f"rgb {rgb.shape[:2]} and depth {depth_m.shape} differ in size")
+        raise PerceptionError(f"rgb {rgb.shape[:2]} and depth {depth_m.shape} differ in size")
     if (intrinsics.height, intrinsics.width) != depth_m.shape:
-        raise MatcherError(f"intrinsics are {intrinsics.width}x{intrinsics.height}, "
+        raise PerceptionError(f"intrinsics are {intrinsics.width}x{intrinsics.height}, "
                            f"the depth image is {depth_m.shape[1]}x{depth_m.shape[0]}")
 
 
@@ -207,7 +207,7 @@ def _ransac(sample: np.ndarray, rng: np.random.Generator, up_cam: np.ndarray | N
         keep = normals @ up_cam > np.cos(np.radians(config.max_tilt_deg))
         normals, offsets = normals[keep], offsets[keep]
     if len(normals) == 0:
-        raise MatcherError("RANSAC found no plane that faces up: is the table in view?")
+        raise PerceptionError("RANSAC found no plane that faces up: is the table in view?")
     counts = (np.abs(sample @ normals.T + offsets) < config.plane_tolerance_m).sum(axis=0)
     best = int(np.argmax(counts))
     return normals[best], float(offsets[best])

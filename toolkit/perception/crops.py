@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from toolkit.errors import MatcherError
+from toolkit.errors import PerceptionError
 from toolkit.sim.cameras import Intrinsics
 
 CROP_SIZE = 64
@@ -57,15 +57,15 @@ def crop_object(
 
     `mask` (H, W) bool marks the object's pixels (a proposal's mask); without
     it, pixels of the box with a depth reading count as the object. Raises
-    MatcherError for an empty or out-of-image box, or a box with no depth.
+    PerceptionError for an empty or out-of-image box, or a box with no depth.
     """
     h, w = depth_m.shape
     if rgb.shape[:2] != (h, w):
-        raise MatcherError(f"rgb {rgb.shape[:2]} and depth {depth_m.shape} differ in size")
+        raise PerceptionError(f"rgb {rgb.shape[:2]} and depth {depth_m.shape} differ in size")
     x0, y0, x1, y1 = (float(v) for v in box_xyxy)
     cx0, cy0, cx1, cy1 = max(0.0, x0), max(0.0, y0), min(float(w), x1), min(float(h), y1)
     if cx1 - cx0 < MIN_CROP_PX or cy1 - cy0 < MIN_CROP_PX:
-        raise MatcherError(f"empty crop: box {[round(v, 1) for v in (x0, y0, x1, y1)]} has less than "
+        raise PerceptionError(f"empty crop: box {[round(v, 1) for v in (x0, y0, x1, y1)]} has less than "
                            f"{MIN_CROP_PX} px inside the {w}x{h} image")
     if mask is None:
         mask = np.zeros((h, w), dtype=bool)
@@ -80,7 +80,7 @@ def crop_object(
     patch_mask = _window(mask.astype(bool), sx0, sy0, n, False) & (patch_depth > 0)
     on = patch_depth[patch_mask]
     if on.size == 0:
-        raise MatcherError(f"empty crop: box {[round(v, 1) for v in (x0, y0, x1, y1)]} holds no object "
+        raise PerceptionError(f"empty crop: box {[round(v, 1) for v in (x0, y0, x1, y1)]} holds no object "
                            "pixels with a depth reading")
     z = float(np.median(on))
     size = ((x1 - x0) * z / intrinsics.fx, (y1 - y0) * z / intrinsics.fy)

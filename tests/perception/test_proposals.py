@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from tests.matcher.conftest import render
-from toolkit.errors import MatcherError
+from toolkit.errors import PerceptionError
 from toolkit.matcher.evaluation import box_iou
-from toolkit.matcher.proposals import ProposalConfig, fit_table_plane, propose, propose_boxes
-from toolkit.matcher.proposals import _pixel_rays as pixel_rays
+from toolkit.perception.proposals import ProposalConfig, fit_table_plane, propose, propose_boxes
+from toolkit.perception.proposals import _pixel_rays as pixel_rays
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import ViewFrame
 
@@ -76,9 +76,9 @@ def test_the_table_plane_is_estimated_not_assumed(eval_scene: list[ViewFrame]) -
 
 def test_bad_inputs_raise_matcher_errors(eval_scene: list[ViewFrame]) -> None:
     frame = eval_scene[0]
-    with pytest.raises(MatcherError, match="differ in size"):
+    with pytest.raises(PerceptionError, match="differ in size"):
         propose(frame.rgb[:-1], frame.depth_m, frame.intrinsics)
-    with pytest.raises(MatcherError, match="cannot fit a table plane"):
+    with pytest.raises(PerceptionError, match="cannot fit a table plane"):
         propose(frame.rgb, np.zeros_like(frame.depth_m), frame.intrinsics)
-    with pytest.raises(MatcherError, match="min_height_m"):
+    with pytest.raises(PerceptionError, match="min_height_m"):
         ProposalConfig(min_height_m=0.0)
