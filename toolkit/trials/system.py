@@ -1,0 +1,163 @@
+"""The system under test: what the robot runs between an observation and an action.
+
+It sees only `Observation`s (RGB-D, calibration, time), as a real robot would:
+RGB-D proposals (`toolkit.perception`), I-MDETR's class, typed phrases and
+boxes, and the few-shot matcher over a memory of named objects. Nothing here
+reads the simulator.
+
+Choices, following the paper (Sec. III-B, III-C) where it speaks:
+- A target's object is the proposal its phrase's box came from
+  (`TypedPhrase.proposal_index`); the skills grasp that proposal's mask.
+- Roles: the object to pick comes from a `src` phrase, the place from a
+  `dst` phrase, the most probable (I-MDETR's phrase score) when there are
+  several. A `name` takes the role that no typed phrase filled; two names
+  take the roles in text order (the object first). The paper reads "src or
+  name" for both roles, which gives one name both roles when the sentence
+  holds two names; the learned role of a name is not in this checkpoint, so
+  a destination-first sentence with two names is read the wrong way round.
+- A name's object is the matcher's most matched proposal (the paper's
+  rule, `match_rule = "most_matched"`); `"threshold"` instead stops with
+  "not found" when the matcher's own threshold is not reached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from toolkit.errors import MatcherError
+from toolkit.perception.labels import proposal_labels
+from toolkit.perception.observation import Observation
+from toolkit.perception.proposals import Proposal, propose
+
+if TYPE_CHECKING:
+    from toolkit.matcher.matching import FewShotMatcher, MatchResult
+    from toolkit.model.predict import IMDETR
+    from toolkit.model.records import Prediction, TypedPhrase
+
+Box = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Seen:
+    """An observation and the object proposals found in it (largest first)."""
+
+    observation: Observation
+    proposals: tuple[Proposal, ...]
+
+    @property
+    def boxes(self) -> np.ndarray:
+        """(N, 4) float32 pixel xyxy."""
+        if not self.proposals:
+            return np.zeros((0, 4), dtype=np.float32)
+        return np.asarray([p.box_xyxy for p in self.proposals], dtype=np.float32)
+
+    def labels(self) -> np.ndarray:
+        """The label image the skills grasp from: proposal k is k + 1."""
+        return proposal_labels(self.proposals, self.observation.depth_m.shape)
+
+
+def perceive(observation: Observation) -> Seen:
+    """RGB-D proposals of one observation (the table plane faces up in the world)."""
+    obs = observation
+    proposals = propose(obs.rgb, obs.depth_m, obs.intrinsics, world_from_camera=obs.world_from_camera)
+    return Seen(obs, tuple(proposals))
+
+
+@dataclass(frozen=True)
+class Target:
+    """The object chosen for one role.
+
+    source: "imdetr" (the phrase's own box) or "matcher" (a name found among
+    the proposals); proposal_index: into `Seen.proposals`, None when nothing
+    was chosen; match: the matcher's result for a name.
+    """
+
+    role: str
+    phrase: TypedPhrase | None
+    source: str
+    proposal_index: int | None
+    box_xyxy: Box | None
+    match: MatchResult | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the system decided for one instruction; `problem` is "" when it can act."""
+
+    prediction: Prediction
+    src: Target | None
+    dst: Target | None
+    problem: str = ""
+
+
+def assign_roles(phrases: Sequence[TypedPhrase]) -> dict[str, TypedPhrase | None]:
+    """src / dst phrase of a pick-and-place reading (see the module docstring for the rule)."""
+
+    def best(kind: str) -> TypedPhrase | None:
+        return max((p for p in phrases if p.entity_type == kind), key=lambda p: p.score, default=None)
+
+    roles = {"src": best("src"), "dst": best("dst")}
+    names = sorted((p for p in phrases if p.entity_type == "name"), key=lambda p: p.start)
+    free = [role for role in ("src", "dst") if roles[role] is None]
+    if len(free) == 1 and names:
+        roles[free[0]] = max(names, key=lambda p: p.score)
+    elif len(free) == 2:
+        for role, phrase in zip(free, names, strict=False):
+            roles[role] = phrase
+    return roles
+
+
+class System:
+    """I-MDETR and (for names) the few-shot matcher, deciding on one observation at a time."""
+
+    def __init__(
+        self, imdetr: IMDETR, matcher: FewShotMatcher | None = None, *, match_rule: str = "most_matched"
+    ) -> None:
+        self.imdetr, self.matcher, self.match_rule = imdetr, matcher, match_rule
+
+    def read(self, seen: Seen, text: str) -> Prediction:
+        obs = seen.observation
+        return self.imdetr.predict(obs.rgb, obs.depth_m, text, seen.boxes)
+
+    def plan(self, seen: Seen, text: str) -> Plan:
+        """Class, then the src and dst targets of a pick-and-place instruction."""
+        prediction = self.read(seen, text)
+        if prediction.instruction_class != "pick-and-place":
+            return Plan(prediction, None, None, problem=f"read as {prediction.instruction_class}")
+        roles = assign_roles(prediction.phrases)
+        targets = {role: self._target(seen, role, phrase) for role, phrase in roles.items()}
+        problems = [problem for target, problem in targets.values() if problem]
+        return Plan(prediction, targets["src"][0], targets["dst"][0], problem="; ".join(problems))
+
+    def _target(self, seen: Seen, role: str, phrase: TypedPhrase | None) -> tuple[Target | None, str]:
+        if phrase is None:
+            return None, f"no {role} phrase"
+        if phrase.entity_type != "name":
+            index = phrase.proposal_index
+            if index is None:
+                return Target(role, phrase, "imdetr", None, None), f"no box for the {role} phrase"
+            return Target(role, phrase, "imdetr", index, seen.proposals[index].box_xyxy), ""
+        if self.matcher is None:
+            return Target(
+                role, phrase, "matcher", None, None
+            ), f"no memory to look up the name {phrase.text!r}"
+        obs = seen.observation
+        try:
+            match = self.matcher.find(
+                phrase.text, obs.rgb, obs.depth_m, list(seen.proposals), intrinsics=obs.intrinsics
+            )
+        except MatcherError as exc:
+            return Target(role, phrase, "matcher", None, None), str(exc)
+        if match.index is None:
+            return Target(role, phrase, "matcher", None, None, match), "no proposals to match"
+        if self.match_rule == "threshold" and not match.found:
+            return (
+                Target(role, phrase, "matcher", None, None, match),
+                f"{phrase.text!r} not found (score {match.score:.2f} below the threshold)",
+            )
+        box = seen.proposals[match.index].box_xyxy
+        return Target(role, phrase, "matcher", match.index, box, match), ""
