@@ -201,7 +201,7 @@ def decode_phrases(
             best, emitted = total, found
     if not emitted:  # too few words for the class's phrases: fall back to the free reading
         _, emitted = _viterbi(*_free_automaton(len(ENTITY_TYPES)), scores, len(words))
-    phrases = [_trimmed(words, first, last, char_spans, text) + (k,) for first, last, k in _phrases(emitted)]
+    phrases = [(*_trimmed(words, first, last, char_spans, text), k) for first, last, k in _phrases(emitted)]
     return [_span(words, first, last, k, tag_probs, char_spans) for first, last, k in phrases]
 
 
