@@ -19,7 +19,7 @@ __all__ = [
     "Proposal",
     "ProposalConfig",
     "crop_object",
+    "proposal_labels",
     "propose",
     "propose_boxes",
-    "proposal_labels",
 ]
