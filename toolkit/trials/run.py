@@ -132,27 +132,34 @@ def _git_commit() -> str:
 # --- planning ----------------------------------------------------------------------------------
 
 
-def resolve_eval_set(pipeline: Pipeline, run_dir: Path, *, workers: int | None, progress: bool) -> Dataset:
-    """The pipeline's eval set: opened from `path`, or made (resumably) inside the run folder."""
+def open_eval_set(pipeline: Pipeline) -> Dataset | None:
+    """The eval set the pipeline names by `path` (None when it is made inside the run folder)."""
+    from toolkit.dataset.reader import open_dataset
+
+    source = pipeline.eval_set
+    if not source.path:
+        return None
+    try:
+        dataset = open_dataset(Path(source.path))
+    except DatasetError as exc:
+        raise TrialError(
+            f"{pipeline.source} [eval_set] path: unknown eval set {source.path!r}: {exc}"
+        ) from exc
+    if dataset.manifest.kind != "eval":
+        raise TrialError(
+            f"{pipeline.source} [eval_set] path: {source.path} is a {dataset.manifest.kind!r} dataset, "
+            f"not an eval set (make one with `nametk data eval-set`)"
+        )
+    return dataset
+
+
+def make_run_eval_set(pipeline: Pipeline, run_dir: Path, *, workers: int | None, progress: bool) -> Dataset:
+    """The pipeline's eval set made (resumably) inside the run folder, from its seed and sizes."""
     from toolkit.dataset.eval_set import make_eval_set
     from toolkit.dataset.reader import open_dataset
     from toolkit.executor import make_executor
 
-    source = pipeline.eval_set
-    if source.path:
-        try:
-            dataset = open_dataset(Path(source.path))
-        except DatasetError as exc:
-            raise TrialError(
-                f"{pipeline.source} [eval_set] path: unknown eval set {source.path!r}: {exc}"
-            ) from exc
-        if dataset.manifest.kind != "eval":
-            raise TrialError(
-                f"{pipeline.source} [eval_set] path: {source.path} is a {dataset.manifest.kind!r} "
-                f"dataset, not an eval set (make one with `nametk data eval-set`)"
-            )
-        return dataset
-    out = run_dir / EVAL_SET_DIR
+    source, out = pipeline.eval_set, run_dir / EVAL_SET_DIR
     with make_executor(workers) as executor:
         make_eval_set(
             out,
@@ -384,12 +391,14 @@ def run_pipeline(
     from toolkit.executor import make_executor
 
     t0 = time.perf_counter()
+    # Everything that can be checked is checked before the run folder is touched.
     checkpoints = checkpoint_dirs(pipeline)
+    named = open_eval_set(pipeline)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     run_id = _start_or_resume(pipeline, run_dir, checkpoints)
     workers = workers or pipeline.run.workers
-    dataset = resolve_eval_set(pipeline, run_dir, workers=workers, progress=progress)
+    dataset = named or make_run_eval_set(pipeline, run_dir, workers=workers, progress=progress)
     prov = provenance(pipeline, checkpoints)
     tasks = plan_tasks(dataset, pipeline, run_dir, run_id, prov)
     planned = [t for task in tasks for t in task.trials]
