@@ -26,6 +26,7 @@ from toolkit.errors import NametkError
 from toolkit.matcher import commands as matcher_commands
 from toolkit.model import commands as model_commands
 from toolkit.model import predict_command
+from toolkit.recording import commands as logs_commands
 from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
 
@@ -61,6 +62,8 @@ train_app = typer.Typer(help="Train the models (I-MDETR, the few-shot matcher)."
 app.add_typer(sim_app, name="sim")
 app.add_typer(data_app, name="data")
 app.add_typer(train_app, name="train")
+logs_app = typer.Typer(help="Trial recordings (MCAP): info, verify, recover.", no_args_is_help=True)
+app.add_typer(logs_app, name="logs")
 
 _command(sim_app, "scene", sim_commands.scene)
 _command(sim_app, "catalog", sim_commands.catalog)
@@ -72,6 +75,9 @@ _command(train_app, "imdetr", model_commands.imdetr)
 _command(train_app, "matcher", matcher_commands.matcher)
 _command(app, "predict", predict_command.predict)
 
+_command(logs_app, "info", logs_commands.info)
+_command(logs_app, "verify", logs_commands.verify)
+_command(logs_app, "recover", logs_commands.recover)
 
 @app.callback()
 def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress details.")) -> None:
