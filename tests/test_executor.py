@@ -86,3 +86,50 @@ def test_a_closed_executor_refuses_work() -> None:
     pool.close()  # twice is harmless
     with pytest.raises(ExecutorError, match="closed"):
         list(pool.map_unordered(power, TASKS))
+
+
+def sleep_and_report(path: str) -> None:
+    """A task that writes its process id, then outlives any test."""
+    import time
+    from pathlib import Path
+
+    Path(path).write_text(str(os.getpid()))
+    time.sleep(120)
+
+
+_DRIVER = """
+import sys
+from toolkit.executor import ProcessExecutor
+from tests.test_executor import sleep_and_report
+with ProcessExecutor(1) as ex:
+    list(ex.map_unordered(sleep_and_report, [sys.argv[1]]))
+"""
+
+
+def test_workers_exit_when_their_driver_is_killed(tmp_path: object) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    pid_file = Path(str(tmp_path)) / "worker.pid"
+    root = Path(__file__).resolve().parent.parent
+    driver = subprocess.Popen([sys.executable, "-c", _DRIVER, str(pid_file)], cwd=root)
+    try:
+        deadline = time.monotonic() + 60
+        while not pid_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        worker = int(pid_file.read_text())
+    finally:
+        driver.send_signal(signal.SIGKILL)  # the driver alone, not its process group
+        driver.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    os.kill(worker, signal.SIGKILL)
+    raise AssertionError("the worker outlived its killed driver")

@@ -20,6 +20,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from types import TracebackType
@@ -104,6 +106,15 @@ class SerialExecutor:
 
 def _init_worker(env: dict[str, str]) -> None:
     os.environ.update(env)
+    # A driver killed outright (SIGKILL, or SIGTERM to it alone) cannot shut its pool down: the
+    # workers would run their tasks on, orphaned, writing into the output folder. They follow it.
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def _exit_with_parent(parent: int, poll_s: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(poll_s)
+    os._exit(1)
 
 
 class ProcessExecutor:
