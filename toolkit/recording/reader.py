@@ -140,14 +140,16 @@ class TrialLog:
         first: dict[int, int] = {}
         last: dict[int, int] = {}
         with open(self.path, "rb") as f:
-            for chunk in self._summary.chunk_indexes:
-                for channel_id, offset in chunk.message_index_offsets.items():
-                    f.seek(offset + 1 + 8)
-                    index = MessageIndex.read(ReadDataStream(f))
-                    times = [t for t, _ in index.records]
-                    if times:
-                        first[channel_id] = min(first.get(channel_id, times[0]), min(times))
-                        last[channel_id] = max(last.get(channel_id, times[0]), max(times))
+            try:
+                for chunk in self._summary.chunk_indexes:
+                    for channel_id, offset in chunk.message_index_offsets.items():
+                        f.seek(offset + 1 + 8)  # past the record's opcode and length
+                        times = [t for t, _ in MessageIndex.read(ReadDataStream(f)).records]
+                        if times:
+                            first[channel_id] = min(first.get(channel_id, times[0]), min(times))
+                            last[channel_id] = max(last.get(channel_id, times[0]), max(times))
+            except _corrupt_errors() as exc:
+                raise RecordingError(f"{self.path}: cannot read the message indexes: {exc}") from exc
         counts = self._summary.statistics.channel_message_counts if self._summary.statistics else {}
         out = []
         for channel in self._summary.channels.values():

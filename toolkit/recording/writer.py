@@ -168,7 +168,9 @@ class TrialWriter:
     time earlier than the last one written raises RecordingError (equal is
     fine). `jpeg_quality` (1-100) is for the execution film. Closing twice is
     harmless; leaving the `with` block on an exception still finishes the
-    file (the trial should have written its outcome first).
+    file (without an outcome, `verify` reports the trial as unfinished);
+    `abort()` instead leaves it unfinished, as a killed process would.
+    Thread-safe; a daemon thread flushes while the caller is busy elsewhere.
     """
 
     def __init__(
