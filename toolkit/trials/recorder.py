@@ -56,9 +56,12 @@ class TrialRecorder:
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
-        # An exception leaves the file unfinished on purpose: the trial is flagged as interrupted.
         if exc_type is None:
             self.close()
+        elif self._writer is not None:
+            # What was written stays, unfinished on purpose: the trial is listed as interrupted.
+            self._writer.abort()
+            self._writer = None
 
     @property
     def enabled(self) -> bool:
