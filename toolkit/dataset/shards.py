@@ -20,19 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
-
 from toolkit.dataset.layout import INSTRUCTIONS_TABLE, SCENES_TABLE, shard_dir, shard_name
 from toolkit.dataset.manifest import Manifest, ShardEntry
 from toolkit.dataset.tables import INSTRUCTIONS_SCHEMA, SCENES_SCHEMA, write_table_atomic
 from toolkit.executor import Executor
+from toolkit.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -137,13 +129,6 @@ def _progress_bar(enabled: bool, label: str, total: int, completed: int) -> Iter
     if not enabled:
         yield lambda: None
         return
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns) as bar:
+    with progress_bar() as bar:
         task = bar.add_task(label, total=total, completed=completed)
         yield lambda: bar.advance(task)

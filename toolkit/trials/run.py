@@ -466,14 +466,9 @@ def _progress(enabled: bool, run_dir: Path, planned: list[TrialSpec]) -> Iterato
     if not enabled:
         yield
         return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import Progress
+
+    from toolkit.progress import progress_bar
 
     stop = threading.Event()
     seen: dict[str, bool] = {}
@@ -490,14 +485,7 @@ def _progress(enabled: bool, run_dir: Path, planned: list[TrialSpec]) -> Iterato
             if stop.wait(0.5):
                 return
 
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("trials", total=len(planned))
         thread = threading.Thread(target=poll, args=(bar, task), daemon=True)
         thread.start()
