@@ -17,6 +17,7 @@ os.environ.update(thread_pool_env())
 import functools
 import logging
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import typer
@@ -29,8 +30,12 @@ from toolkit.model import predict_command
 from toolkit.recording import commands as logs_commands
 from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
+from toolkit.trials import commands as trial_commands
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+# The checkout's demo pipeline (the README's quickstart runs the toolkit from its checkout).
+DEMO_PIPELINE = Path(__file__).resolve().parent.parent / "pipelines" / "demo.toml"
 
 def _reports_errors(fn: F) -> F:
     @functools.wraps(fn)
@@ -74,10 +79,11 @@ _command(data_app, "import", data_commands.import_)
 _command(train_app, "imdetr", model_commands.imdetr)
 _command(train_app, "matcher", matcher_commands.matcher)
 _command(app, "predict", predict_command.predict)
-
+_command(app, "run", trial_commands.run)
 _command(logs_app, "info", logs_commands.info)
 _command(logs_app, "verify", logs_commands.verify)
 _command(logs_app, "recover", logs_commands.recover)
+
 
 @app.callback()
 def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress details.")) -> None:
@@ -86,17 +92,16 @@ def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progr
 
 def _demo(
     out: str = typer.Option("out/demo", help="Where the demo writes its files."),
-    seed: int = typer.Option(0, help="Scene seed."),
+    workers: int = typer.Option(2, help="Worker processes for the trials."),
 ) -> None:
-    """Run the main job on the small embedded default: a 7-object scene with its 4 views, then one
-    filmed pick-and-place in a 6-8-object scene.
+    """Run the main job on the small embedded default: `pipelines/demo.toml` (about 20 naming and
+    manipulation trials over both conditions, each recorded into MCAP under OUT/run), after one
+    7-object scene with its 4 views (OUT/scene, for `nametk predict`).
 
     Example: nametk demo --out out/demo
     """
-    from pathlib import Path
-
-    sim_commands.scene(out=Path(out) / "scene", seed=seed, objects=7, include=None, robot=True)
-    pickplace_command.pick_place(seed=seed, src=None, dst=None, video=Path(out) / "pick_place.mp4", view=None)
+    sim_commands.scene(out=Path(out) / "scene", seed=0, objects=7, include=None, robot=True)
+    trial_commands.run(pipeline=DEMO_PIPELINE, out=Path(out) / "run", workers=workers, progress=True)
 
 
 _command(app, "demo", _demo)
