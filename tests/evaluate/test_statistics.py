@@ -31,3 +31,31 @@ def test_empty_rate_is_nan_not_an_error() -> None:
     rate = Rate.of([])
     assert math.isnan(rate.value) and "n/a" in str(rate)
     assert rate.to_dict()["n"] == 0
+
+
+def test_mcnemar_exact_matches_known_values() -> None:
+    from toolkit.evaluate.statistics import mcnemar_exact
+
+    # 1 vs 9 discordant pairs: 2 * P(X <= 1), X ~ Bin(10, 1/2) = 2 * 11/1024.
+    assert mcnemar_exact(1, 9) == pytest.approx(22 / 1024)
+    assert mcnemar_exact(9, 1) == pytest.approx(22 / 1024)
+    assert mcnemar_exact(5, 5) == 1.0 and mcnemar_exact(0, 0) == 1.0
+    # 0 vs 6: 2 / 64.
+    assert mcnemar_exact(0, 6) == pytest.approx(2 / 64)
+
+
+def test_paired_bootstrap_brackets_the_difference_and_is_seeded() -> None:
+    from toolkit.evaluate.statistics import compare_paired, paired_bootstrap
+
+    a = [True] * 30 + [False] * 70
+    b = [True] * 60 + [False] * 40  # the same 30 plus 30 more
+    result = compare_paired(a, b)
+    assert (result.n, result.a_only, result.b_only) == (100, 0, 30)
+    assert result.difference == pytest.approx(0.30)
+    low, high = result.interval
+    # Paired differences are 0 or 1 with p = 0.3: the interval is about 0.3 +- 1.96 * sqrt(0.21 / 100).
+    assert low == pytest.approx(0.21, abs=0.03) and high == pytest.approx(0.39, abs=0.03)
+    assert result.p_value < 1e-8
+    assert paired_bootstrap(a, b, seed=3) == paired_bootstrap(a, b, seed=3)
+    with pytest.raises(ValueError, match="differ in length"):
+        compare_paired(a, b[:10])

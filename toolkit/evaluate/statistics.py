@@ -7,7 +7,7 @@ interval, so a reader can tell 19/20 from 950/1000.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 Z_95 = 1.959963984540054
@@ -47,3 +47,84 @@ class Rate:
             return "  n/a (0/0)"
         low, high = self.wilson95()
         return f"{100 * self.value:5.1f}% ({self.k}/{self.n}, 95% CI {100 * low:.1f}-{100 * high:.1f})"
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two conditions on the same items (e.g. with vs without naming on the same instructions).
+
+    n: paired items; a_only / b_only: items only A / only B succeeded on
+    (the discordant pairs); difference: rate(B) - rate(A); interval: its
+    95% paired bootstrap interval; p_value: McNemar's exact two-sided test.
+    """
+
+    n: int
+    a_only: int
+    b_only: int
+    difference: float
+    interval: tuple[float, float]
+    p_value: float
+
+    def to_dict(self) -> dict[str, float | int | list[float]]:
+        return {
+            "n": self.n,
+            "a_only": self.a_only,
+            "b_only": self.b_only,
+            "difference": self.difference,
+            "bootstrap95": list(self.interval),
+            "mcnemar_p": self.p_value,
+        }
+
+    def __str__(self) -> str:
+        if not self.n:
+            return "n/a (no pairs)"
+        low, high = self.interval
+        return (
+            f"{100 * self.difference:+.1f} points (95% CI {100 * low:+.1f} to {100 * high:+.1f}; "
+            f"McNemar p = {self.p_value:.3g}; {self.b_only} won, {self.a_only} lost, n = {self.n})"
+        )
+
+
+def mcnemar_exact(a_only: int, b_only: int) -> float:
+    """Two-sided exact McNemar p-value: a binomial test of the discordant pairs at 1/2."""
+    n = a_only + b_only
+    if n == 0:
+        return 1.0
+    k = min(a_only, b_only)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def paired_bootstrap(
+    a: Sequence[bool], b: Sequence[bool], *, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """95% percentile interval of mean(b) - mean(a), resampling the pairs (seeded)."""
+    import numpy as np
+
+    if len(a) != len(b):
+        raise ValueError(f"paired samples differ in length: {len(a)} and {len(b)}")
+    if not a:
+        return (float("nan"), float("nan"))
+    diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = diff[rng.integers(0, len(diff), size=(resamples, len(diff)))].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return (float(low), float(high))
+
+
+def compare_paired(a: Sequence[bool], b: Sequence[bool], *, seed: int = 0) -> PairedComparison:
+    """McNemar and a paired bootstrap interval for B against A on the same items."""
+    if len(a) != len(b):
+        raise ValueError(f"paired samples differ in length: {len(a)} and {len(b)}")
+    a_only = sum(1 for x, y in zip(a, b, strict=True) if x and not y)
+    b_only = sum(1 for x, y in zip(a, b, strict=True) if y and not x)
+    n = len(a)
+    difference = (sum(map(bool, b)) - sum(map(bool, a))) / n if n else float("nan")
+    return PairedComparison(
+        n=n,
+        a_only=a_only,
+        b_only=b_only,
+        difference=difference,
+        interval=paired_bootstrap(a, b, seed=seed),
+        p_value=mcnemar_exact(a_only, b_only),
+    )
