@@ -53,6 +53,11 @@ def test_a_run_indexes_its_trials_and_a_second_call_skips_them(tmp_path: Path, t
     assert sorted(index["trial_id"]) == ["e0000-p00", "e0000-p01"]
     assert set(index["status"]) == {"finished"} and (index["bytes"] > 0).all()
     assert all(result.ok for result in verify_run(run_dir))
+    from toolkit.trials.commands import summary_text
+
+    summary = summary_text(run_dir)
+    wins = int(index["success"].sum())
+    assert "without_naming   manipulation  " in summary and f"({wins}/2, 95% CI" in summary
     stamps = {f.name: f.stat().st_mtime_ns for f in (run_dir / "trials").iterdir()}
     second = run_pipeline(pipeline, run_dir, progress=False)
     assert second.skipped == 2 and second.finished == 2
