@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from toolkit.errors import TrialError
+from toolkit.errors import PerceptionError, TrialError
 from toolkit.evaluate.grounding import score_prediction
 from toolkit.language.records import Instruction
 from toolkit.sim.cameras import VIEW_NAMES
@@ -117,16 +117,20 @@ def _memorise(
         return None
     proposal = seen.proposals[index]
     obs = seen.observation
-    stored = matcher.memorise(
-        name,
-        obs.rgb,
-        obs.depth_m,
-        proposal.box_xyxy,
-        intrinsics=obs.intrinsics,
-        mask=proposal.mask,
-        captured_ns=obs.time_ns,
-        metadata={"trial_id": spec.trial_id, "view": view},
-    )
+    try:
+        stored = matcher.memorise(
+            name,
+            obs.rgb,
+            obs.depth_m,
+            proposal.box_xyxy,
+            intrinsics=obs.intrinsics,
+            mask=proposal.mask,
+            captured_ns=obs.time_ns,
+            metadata={"trial_id": spec.trial_id, "view": view},
+        )
+    except PerceptionError as exc:  # a crop with no depth: this view cannot be stored
+        recorder.json("/memory/events", {"event": "skip", "name": name, "view": view, "why": str(exc)})
+        return None
     recorder.json(
         "/memory/events",
         {
