@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from toolkit.errors import PerceptionError, TrialError
+from toolkit.errors import MatcherError, PerceptionError, TrialError
 from toolkit.evaluate.grounding import score_prediction
 from toolkit.language.records import Instruction
 from toolkit.sim.cameras import VIEW_NAMES
@@ -128,6 +128,8 @@ def _memorise(
             captured_ns=obs.time_ns,
             metadata={"trial_id": spec.trial_id, "view": view},
         )
+    except MatcherError:
+        raise  # the memory itself failed: not this view's fault
     except PerceptionError as exc:  # a crop with no depth: this view cannot be stored
         recorder.json("/memory/events", {"event": "skip", "name": name, "view": view, "why": str(exc)})
         return None
