@@ -137,3 +137,21 @@ def test_a_manipulation_recording_holds_every_topic(named_right: tuple[Path, lis
     assert naming_log.topic_counts()["/memory/events"] == 4
     assert sorted(naming_log.observations()) == ["back", "front", "left", "right"]
     assert all(np.all(o.depth_m >= 0) for o in naming_log.observations().values())
+
+
+def test_a_naming_read_as_another_class_stores_nothing(
+    tmp_path: Path, pipeline: Pipeline, catalog: Catalog
+) -> None:
+    import dataclasses
+
+    table = scenes.table_scene(catalog)
+    spec = scenes.naming_spec(tmp_path / "scenes", catalog, table, shown="cola_can")
+    # What the user said was a request to move something, not a naming.
+    text = "put the cola can on the tray"
+    spec = dataclasses.replace(spec, instruction={**spec.instruction, "text": text, "spans": []})
+    run_dir = tmp_path / "run"
+    (result,) = run_scene_task(scene_task(run_dir, pipeline, [spec]))
+    assert not result.success and result.reason == "wrong class"
+    assert result.predicted_class == "pick-and-place"
+    with ObjectMemory(run_dir / "memory" / "t0.sqlite") as memory:
+        assert len(memory) == 0
