@@ -4,24 +4,41 @@ The workload is a default trial: a rendered 6-8-object scene's 4 views at
 640x480 (RGB + depth + calibration + pose), 100 execution frames of 320x240
 (crops of the front view, moved a little each frame) and 100 end-effector
 poses at 5 Hz, 2000 joint states at 100 Hz, and the trial's JSON messages.
+It is one list of events (`Workload.events`), replayed in the same order by
+every writer that starts from Python objects.
 
-- `toolkit`: TrialWriter from Python objects (it validates, quantises depth,
-  serialises protobuf and JSON, encodes the JPEG frames, keeps small topics
-  in chunks of their own), flushing once per second of trial time as it
-  would in a trial running in real time.
-- `bare`: `mcap.writer.Writer` writing the very bytes TrialWriter produced
-  (read back from its file) in log-time order, same zstd compression and
-  chunk size, chunks by size only.
-- `file_layer`: TrialWriter's file layer (`ChunkedMcap`) on those bytes, with
-  the same once-a-second flushes.
+Write throughput, two comparisons, like for like:
 
-Repetitions alternate the order; figures are ratios of median times (target
->= 0.8); MB/s counts the serialised message bytes. The serialisation the
-bare writer is handed (JSON numbers of the joint states, JPEG encoding,
-depth to whole mm) is timed on its own. Also measured: the default trial's
-bytes against the 8 MB budget, and the time and compressed chunk bytes to
-read the small topics (and the trial's JSON topics alone) from TrialWriter's
-file vs the bare writer's, whose chunks mix images and small topics.
+- `toolkit` vs `bare` (the target of issue 9, >= 0.8). Both start from the
+  same Python objects and write the same messages with the same schemas,
+  channels, zstd compression and chunk size. `toolkit` is TrialWriter (it
+  validates, checks log-time order, quantises depth, serialises protobuf and
+  JSON, encodes the JPEG frames, keeps small topics in chunks of their own,
+  flushes once per second of trial time as a trial running in real time
+  would). `bare` is `mcap.writer.Writer` fed by the plainest serialisation a
+  user would write by hand (`plain_*` below): `json.dumps` of the same
+  payload dicts, `SerializeToString` of the same foxglove protobuf messages,
+  `cv2.imencode` JPEG at the same quality, depth to uint16 mm with
+  `np.rint(depth_m * 1000)`; no checks, chunks by size only. Before timing,
+  the two files are checked to hold the same messages (protobuf bytes equal,
+  JSON equal once parsed; the bare JSON has json.dumps' default spaces).
+- `file_layer` vs `bare_bytes`: TrialWriter's file layer alone
+  (`ChunkedMcap`, with the once-a-second flushes) and the bare writer, both
+  handed the very bytes TrialWriter produced (read back from its file): the
+  cost of the file layout alone, with serialisation out of the picture.
+
+Repetitions interleave the four writers (the order alternates) and the
+plain serialisation timed alone (`plain_serialisation_median_s`: what of
+`bare`'s time is serialisation); figures are ratios of median times; MB/s
+counts TrialWriter's serialised message bytes for every row. Wall time is
+the figure of record; the process's CPU time (`cpu_median_s`) is reported
+beside it because on shared, loaded cores a burst of another job's work
+lands on some repetitions and not others, which moves wall-time ratios of 7
+repetitions by +-0.2 from run to run and CPU-time ratios far less. Also measured:
+the default trial's bytes against the 8 MB budget, and the time and
+compressed chunk bytes to read the small topics (and the trial's JSON
+topics alone) from TrialWriter's file vs the bare writer's, whose chunks mix
+images and small topics.
 
     python -m bench.bench_recording --reps 7
 """
@@ -29,6 +46,7 @@ file vs the bare writer's, whose chunks mix images and small topics.
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import time
@@ -38,6 +56,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf.timestamp_pb2 import Timestamp
 
 import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 from bench.machine import write_result
@@ -47,6 +73,8 @@ from toolkit.recording.writer import DEFAULT_CHUNK_SIZE
 from toolkit.sim.robot import JointState
 
 BUDGET_BYTES = 8_000_000
+JPEG_QUALITY = 90  # TrialWriter's default
+FILM_VIEW = "front"
 T0_NS = 1_760_000_000_000_000_000
 JOINTS = (*(f"joint{i}" for i in range(1, 8)), "finger_left", "finger_right")
 METADATA = {
@@ -59,6 +87,9 @@ METADATA = {
 }
 
 
+Event = tuple[str, int, Any]  # (kind, log time ns, what): the calls a trial makes, in order
+
+
 @dataclass
 class Workload:
     observations: list[Observation]
@@ -66,6 +97,7 @@ class Workload:
     joint_states: list[JointState]
     poses: list[tuple[int, np.ndarray, np.ndarray]]
     json: list[tuple[str, dict[str, Any], int]]
+    events: list[Event]
 
 
 def make_workload(seed: int) -> Workload:
@@ -107,32 +139,210 @@ def make_workload(seed: int) -> Workload:
         (schema.SCORES_TOPIC, {"view": "front", "scores": rng.random(8).tolist()}, T0_NS + 10),
     ]
     outcome = (schema.OUTCOME_TOPIC, {"success": True, "reason": "placed", "executed": True}, t + 1)
-    return Workload(observations, film, joint_states, poses, [*json_messages, outcome])
+    work = Workload(observations, film, joint_states, poses, [*json_messages, outcome], [])
+    work.events.extend(trial_events(work))
+    return work
 
 
-def write_toolkit(path: Path, work: Workload) -> None:
+def trial_events(work: Workload) -> list[Event]:
+    """The calls of a trial in log-time order: the ground truth, the observations (all at T0),
+    the trial's JSON, then execution (a joint state every 10 ms, an end-effector pose and a
+    frame every 200 ms), a flush every second of trial time as a real-time trial would have
+    (`flush`, TrialWriter only: the bare writer chunks by size alone), the outcome last."""
+    events: list[Event] = []
+    for topic, payload, t in work.json[:-1]:
+        if t == T0_NS + 1:
+            events.extend(("observation", obs.time_ns, obs) for obs in work.observations)
+        events.append(("json", t, (topic, payload)))
+    film = {t: rgb for t, rgb in work.film}
+    poses = {t: (position, quat) for t, position, quat in work.poses}
+    for i, js in enumerate(work.joint_states):
+        if i % 100 == 99:
+            events.append(("flush", js.time_ns, None))
+        events.append(("joint_state", js.time_ns, js))
+        if js.time_ns in poses:
+            events.append(("end_effector", js.time_ns, poses[js.time_ns]))
+        if js.time_ns in film:
+            events.append(("frame", js.time_ns, film[js.time_ns]))
+    topic, payload, t = work.json[-1]
+    events.append(("json", t, (topic, payload)))
+    return events
+
+
+def write_toolkit(path: Path, events: list[Event]) -> None:
     path.unlink(missing_ok=True)
-    with TrialWriter(path, metadata=METADATA, chunk_size=DEFAULT_CHUNK_SIZE) as w:
-        for topic, payload, t in work.json[:-1]:
-            if t == T0_NS + 1:
-                for obs in work.observations:
-                    w.observation(obs)
-            w.json(topic, payload, t)
-        film = iter(work.film)
-        poses = iter(work.poses)
-        next_film, next_pose = next(film, None), next(poses, None)
-        for i, js in enumerate(work.joint_states):
-            if i % 100 == 99:
-                w.flush()  # as the once-a-second flush of a trial running in real time would
-            w.joint_state(js)
-            if next_pose is not None and next_pose[0] == js.time_ns:
-                w.end_effector(next_pose[1], next_pose[2], js.time_ns)
-                next_pose = next(poses, None)
-            if next_film is not None and next_film[0] == js.time_ns:
-                w.execution_frame("front", next_film[1], js.time_ns)
-                next_film = next(film, None)
-        topic, payload, t = work.json[-1]
-        w.json(topic, payload, t)
+    with TrialWriter(path, metadata=METADATA, chunk_size=DEFAULT_CHUNK_SIZE, jpeg_quality=JPEG_QUALITY) as w:
+        for kind, t, item in events:
+            if kind == "joint_state":
+                w.joint_state(item)
+            elif kind == "end_effector":
+                w.end_effector(item[0], item[1], t)
+            elif kind == "frame":
+                w.execution_frame(FILM_VIEW, item, t)
+            elif kind == "observation":
+                w.observation(item)
+            elif kind == "json":
+                w.json(item[0], item[1], t)
+            elif kind == "flush":
+                w.flush()
+
+
+# ---- the bare writer from the same objects, serialised the plain way -----------------------------
+
+
+def plain_stamp(time_ns: int) -> Timestamp:
+    return Timestamp(seconds=time_ns // 1_000_000_000, nanos=time_ns % 1_000_000_000)
+
+
+def plain_transforms(child: str, translation_m: np.ndarray, quat_xyzw: np.ndarray, time_ns: int) -> bytes:
+    x, y, z = translation_m.tolist()
+    qx, qy, qz, qw = quat_xyzw.tolist()
+    transform = FrameTransform(
+        timestamp=plain_stamp(time_ns),
+        parent_frame_id=schema.WORLD_FRAME,
+        child_frame_id=child,
+        translation=Vector3(x=x, y=y, z=z),
+        rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+    )
+    return FrameTransforms(transforms=[transform]).SerializeToString()
+
+
+def plain_observation(obs: Observation) -> list[tuple[str, bytes]]:
+    """An observation's five messages as a user would write them by hand."""
+    t, view, frame = obs.time_ns, obs.view, f"camera_{obs.view}"
+    h, w = obs.rgb.shape[:2]
+    intr = obs.intrinsics
+    cx, cy = intr.cx - 0.5, intr.cy - 0.5  # the schema's pixel centres (schema.py)
+    depth_mm = np.rint(obs.depth_m * 1000).astype(np.uint16)
+    pose = obs.world_from_camera
+    pose_payload = {
+        "stamp": {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000},
+        "parent_frame_id": schema.WORLD_FRAME,
+        "child_frame_id": frame,
+        "world_from_camera": pose.tolist(),
+    }
+    calibration = CameraCalibration(
+        timestamp=plain_stamp(t),
+        frame_id=frame,
+        width=w,
+        height=h,
+        distortion_model="plumb_bob",
+        D=[0.0] * 5,
+        K=[intr.fx, 0.0, cx, 0.0, intr.fy, cy, 0.0, 0.0, 1.0],
+        R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        P=[intr.fx, 0.0, cx, 0.0, 0.0, intr.fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    )
+    rgb = RawImage(
+        timestamp=plain_stamp(t),
+        frame_id=frame,
+        width=w,
+        height=h,
+        encoding="rgb8",
+        step=3 * w,
+        data=obs.rgb.tobytes(),
+    )
+    depth = RawImage(
+        timestamp=plain_stamp(t),
+        frame_id=frame,
+        width=w,
+        height=h,
+        encoding="16UC1",
+        step=2 * w,
+        data=depth_mm.tobytes(),
+    )
+    quat = schema.quat_xyzw_from_rotation(pose[:3, :3])
+    return [
+        (f"/camera/{view}/rgb", rgb.SerializeToString()),
+        (f"/camera/{view}/depth", depth.SerializeToString()),
+        (f"/camera/{view}/calibration", calibration.SerializeToString()),
+        (f"/camera/{view}/pose", json.dumps(pose_payload).encode()),
+        ("/tf", plain_transforms(frame, pose[:3, 3], quat, t)),
+    ]
+
+
+def plain_joint_state(js: JointState) -> bytes:
+    sec, nsec = divmod(js.time_ns, 1_000_000_000)
+    payload = {
+        "stamp": {"sec": sec, "nsec": nsec},
+        "names": js.names,
+        "positions": js.positions,
+        "velocities": js.velocities,
+    }
+    return json.dumps(payload).encode()
+
+
+def plain_frame(view: str, rgb: np.ndarray, time_ns: int) -> bytes:
+    import cv2
+
+    _, jpeg = cv2.imencode(
+        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+    )
+    msg = CompressedImage(
+        timestamp=plain_stamp(time_ns), frame_id=f"camera_{view}", data=jpeg.tobytes(), format="jpeg"
+    )
+    return msg.SerializeToString()
+
+
+def write_bare(
+    path: Path,
+    events: list[Event],
+    schemas: dict[str, tuple[str, str, bytes]],
+    encodings: dict[str, str],
+    metadata: dict[str, str],
+) -> None:
+    """The bare `mcap` Writer on the trial's objects, serialised the plain way (`plain_*`)."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f, chunk_size=DEFAULT_CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer.start()
+        writer.add_metadata("trial", metadata)
+        channels: dict[str, int] = {}
+
+        def add(topic: str, log_time: int, data: bytes) -> None:
+            channel = channels.get(topic)
+            if channel is None:
+                name, encoding, schema_data = schemas[topic]
+                schema_id = writer.register_schema(name=name, encoding=encoding, data=schema_data)
+                channel = channels[topic] = writer.register_channel(topic, encodings[topic], schema_id)
+            writer.add_message(channel, log_time, data, log_time)
+
+        for kind, t, item in events:
+            if kind == "joint_state":
+                add(schema.JOINT_STATES_TOPIC, t, plain_joint_state(item))
+            elif kind == "end_effector":
+                add(schema.TF_TOPIC, t, plain_transforms(schema.END_EFFECTOR_FRAME, item[0], item[1], t))
+            elif kind == "frame":
+                add(f"/execution/{FILM_VIEW}/image", t, plain_frame(FILM_VIEW, item, t))
+            elif kind == "observation":
+                for topic, data in plain_observation(item):
+                    add(topic, t, data)
+            elif kind == "json":
+                add(item[0], t, json.dumps(item[1]).encode())
+        writer.finish()
+
+
+def messages_by_topic(path: Path) -> dict[str, list[tuple[int, Any]]]:
+    """Each topic's (log time, message) in write order; JSON parsed, protobuf as its bytes."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[tuple[int, Any]]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            data = json.loads(message.data) if channel.message_encoding == "json" else bytes(message.data)
+            out.setdefault(channel.topic, []).append((message.log_time, data))
+    return out
+
+
+def check_same_messages(toolkit_path: Path, bare_path: Path) -> None:
+    """Raise AssertionError unless both files hold the same messages per topic (like for like)."""
+    ours, bare = messages_by_topic(toolkit_path), messages_by_topic(bare_path)
+    assert sorted(ours) == sorted(bare), (sorted(ours), sorted(bare))
+    for topic, messages in ours.items():
+        assert messages == bare[topic], f"{topic}: TrialWriter and the plain serialisation differ"
+
+
+# ---- the file layer alone, on TrialWriter's bytes ------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -166,7 +376,7 @@ def serialised(path: Path) -> Serialised:
     return Serialised(open_trial(path).metadata, schemas, encodings, messages)
 
 
-def write_bare(path: Path, data: Serialised) -> None:
+def write_bare_bytes(path: Path, data: Serialised) -> None:
     from mcap.writer import CompressionType, Writer
 
     with open(path, "wb") as f:
@@ -184,7 +394,7 @@ def write_bare(path: Path, data: Serialised) -> None:
         writer.finish()
 
 
-def write_lanes(path: Path, data: Serialised) -> None:
+def write_file_layer(path: Path, data: Serialised) -> None:
     """TrialWriter's file layer alone (`ChunkedMcap`: small topics in chunks of their own) on the bytes."""
     from toolkit.recording.writer import ChunkedMcap
 
@@ -209,33 +419,33 @@ def write_lanes(path: Path, data: Serialised) -> None:
         out.finish()
 
 
-def serialise_s(work: Workload) -> dict[str, float]:
-    """Seconds of the serialisation TrialWriter does and the bare writer is handed: JSON of the joint
-    states' numbers, JPEG of the film, depth to whole mm and the image copies."""
-    import cv2
-
+def plain_serialisation_s(work: Workload) -> dict[str, float]:
+    """Seconds of the plain serialisation alone (what of `bare`'s time is not the MCAP writer)."""
     out = {}
     start = time.perf_counter()
     for js in work.joint_states:
-        positions = ",".join(map(float.__repr__, map(float, js.positions)))
-        velocities = ",".join(map(float.__repr__, map(float, js.velocities)))
-        f'{{"positions":[{positions}],"velocities":[{velocities}]}}'.encode()
-    out["joint_state_json"] = time.perf_counter() - start
+        plain_joint_state(js)
+    out["joint_states_json"] = time.perf_counter() - start
     start = time.perf_counter()
-    for _t, frame in work.film:
-        cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
-    out["jpeg_encode"] = time.perf_counter() - start
+    for t, rgb in work.film:
+        plain_frame(FILM_VIEW, rgb, t)
+    out["film_jpeg"] = time.perf_counter() - start
     start = time.perf_counter()
     for obs in work.observations:
-        obs.rgb.tobytes() + schema.depth_to_mm(obs.depth_m).tobytes()
-    out["depth_mm_and_copies"] = time.perf_counter() - start
+        plain_observation(obs)
+    out["observations"] = time.perf_counter() - start
+    start = time.perf_counter()
+    for t, position, quat in work.poses:
+        plain_transforms(schema.END_EFFECTOR_FRAME, position, quat, t)
+    out["end_effector_tf"] = time.perf_counter() - start
     return out
 
 
-def timed(fn: Callable[[], None]) -> float:
-    start = time.perf_counter()
+def timed(fn: Callable[[], None]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process) of one call."""
+    start, start_cpu = time.perf_counter(), time.process_time()
     fn()
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - start_cpu
 
 
 def topics_read(path: Path, topics: list[str]) -> tuple[float, int]:
@@ -260,22 +470,32 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=5)
     args = parser.parse_args()
     work = make_workload(args.seed)
+    names = ("toolkit", "bare", "bare_bytes", "file_layer")
     with tempfile.TemporaryDirectory(prefix="bench_recording_") as tmp:
-        paths = {name: Path(tmp) / f"{name}.mcap" for name in ("toolkit", "bare", "file_layer")}
-        write_toolkit(paths["toolkit"], work)  # warms up, and gives the serialised messages
+        paths = {name: Path(tmp) / f"{name}.mcap" for name in names}
+        write_toolkit(paths["toolkit"], work.events)  # warms up, and gives the schemas and the bytes
         data = serialised(paths["toolkit"])
         runs: dict[str, Callable[[], None]] = {
-            "toolkit": lambda: write_toolkit(paths["toolkit"], work),
-            "bare": lambda: write_bare(paths["bare"], data),
-            "file_layer": lambda: write_lanes(paths["file_layer"], data),
+            "toolkit": lambda: write_toolkit(paths["toolkit"], work.events),
+            "bare": lambda: write_bare(
+                paths["bare"], work.events, data.schemas, data.encodings, data.metadata
+            ),
+            "bare_bytes": lambda: write_bare_bytes(paths["bare_bytes"], data),
+            "file_layer": lambda: write_file_layer(paths["file_layer"], data),
         }
-        runs["bare"]()
+        for name in names[1:]:
+            runs[name]()  # warm-up
+        check_same_messages(paths["toolkit"], paths["bare"])
+        check_same_messages(paths["toolkit"], paths["file_layer"])
         times: dict[str, list[float]] = {name: [] for name in runs}
+        cpu_times: dict[str, list[float]] = {name: [] for name in runs}
         serialisation: dict[str, list[float]] = {}
         for rep in range(args.reps):
-            for name in list(runs) if rep % 2 == 0 else list(reversed(runs)):
-                times[name].append(timed(runs[name]))
-            for part, seconds in serialise_s(work).items():
+            for name in names if rep % 2 == 0 else reversed(names):
+                wall_s, cpu_s = timed(runs[name])
+                times[name].append(wall_s)
+                cpu_times[name].append(cpu_s)
+            for part, seconds in plain_serialisation_s(work).items():
                 serialisation.setdefault(part, []).append(seconds)
         image_schemas = (schema.RAW_IMAGE, schema.COMPRESSED_IMAGE)
         groups = {"small_topics": [t for t in data.schemas if data.schemas[t][0] not in image_schemas]}
@@ -290,11 +510,13 @@ def main() -> None:
                     reads[group][name].append(topics_read(paths[name], topics))
         sizes = {name: p.stat().st_size for name, p in paths.items()}
     med = {k: statistics.median(v) for k, v in times.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu_times.items()}
     ser = {k: statistics.median(v) for k, v in serialisation.items()}
     mb = data.payload_bytes / 1e6
     ratio = med["bare"] / med["toolkit"]
-    ratio_file_layer = med["bare"] / med["file_layer"]
-    ratio_less_serialisation = med["bare"] / (med["toolkit"] - sum(ser.values()))
+    ratio_file_layer = med["bare_bytes"] / med["file_layer"]
+    ratio_cpu = med_cpu["bare"] / med_cpu["toolkit"]
+    ratio_file_layer_cpu = med_cpu["bare_bytes"] / med_cpu["file_layer"]
     read = {
         group: {
             "topics": groups[group],
@@ -309,6 +531,7 @@ def main() -> None:
             "resolution": [640, 480],
             "execution_frames": len(work.film),
             "film_resolution": [320, 240],
+            "jpeg_quality": JPEG_QUALITY,
             "joint_states": len(work.joint_states),
             "end_effector_poses": len(work.poses),
             "json_messages": len(work.json),
@@ -317,32 +540,52 @@ def main() -> None:
             "chunk_size": DEFAULT_CHUNK_SIZE,
             "compression": "zstd",
         },
+        "comparisons": {
+            "toolkit_vs_bare": (
+                "like for like: both from the same Python objects, the same messages, schemas, channels, "
+                "compression and chunk size; TrialWriter (checks, depth quantisation, protobuf + JSON, "
+                "JPEG, small topics in chunks of their own, flushed once a second) vs the bare mcap "
+                "Writer fed by plain serialisation (json.dumps of the same payload dicts, protobuf "
+                "SerializeToString of the same foxglove messages, cv2.imencode JPEG at the same quality, "
+                "np.rint(depth_m * 1000) to uint16 mm), chunks by size only"
+            ),
+            "file_layer_vs_bare_bytes": (
+                "the file layer alone: ChunkedMcap (with the once-a-second flushes) vs the bare mcap "
+                "Writer, both handed the bytes TrialWriter produced"
+            ),
+            "same_messages_checked": True,
+        },
         "reps": args.reps,
+        "order": "the four writers interleaved, order alternating per repetition",
         "median_s": med,
-        "serialisation_median_s": ser,
+        "cpu_median_s": med_cpu,
+        "plain_serialisation_median_s": ser,
         "write_mb_per_s": {k: mb / v for k, v in med.items()},
         "throughput_ratio_toolkit_vs_bare": ratio,
-        "throughput_ratio_file_layer_vs_bare": ratio_file_layer,
-        "throughput_ratio_toolkit_less_serialisation_vs_bare": ratio_less_serialisation,
-        "target": ">= 0.8 (toolkit vs bare, the same messages)",
+        "throughput_ratio_file_layer_vs_bare_bytes": ratio_file_layer,
+        "cpu_throughput_ratio_toolkit_vs_bare": ratio_cpu,
+        "cpu_throughput_ratio_file_layer_vs_bare_bytes": ratio_file_layer_cpu,
+        "target": ">= 0.8 (toolkit vs bare, like for like)",
         "bytes": sizes,
         "default_trial_bytes": sizes["toolkit"],
         "budget_bytes": BUDGET_BYTES,
         "read": read,
     }
-    path = write_result("recording", result, "mcap", "zstandard", "protobuf")
+    path = write_result("recording", result, "mcap", "zstandard", "protobuf", "opencv-python-headless")
     print(
         f"write, median of {args.reps}: "
         + "  ".join(f"{k} {v * 1e3:.1f} ms ({mb / v:.0f} MB/s)" for k, v in med.items())
         + f"  ({mb:.1f} MB of serialised messages)"
     )
     print(
-        f"throughput ratio toolkit/bare: {ratio:.3f} (target >= 0.8); file layer alone {ratio_file_layer:.3f}"
+        f"throughput ratio toolkit/bare, like for like: {ratio:.3f} (target >= 0.8); "
+        f"in CPU time {ratio_cpu:.3f}"
     )
     print(
-        f"  {ratio_less_serialisation:.3f} less the serialisation the bare writer is handed: "
-        + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ser.items())
+        f"throughput ratio file layer/bare on the same bytes: {ratio_file_layer:.3f}; "
+        f"in CPU time {ratio_file_layer_cpu:.3f}"
     )
+    print("  plain serialisation alone: " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in ser.items()))
     print(f"default trial: {sizes['toolkit'] / 1e6:.2f} MB (budget {BUDGET_BYTES / 1e6:.0f} MB)")
     for group, r in read.items():
         t, b = r["median_s"], r["compressed_bytes_touched"]

@@ -50,6 +50,44 @@ def test_bad_json_payloads_are_refused(writer: TrialWriter, payload: object, mes
         writer.json("/trial/instruction", payload, T0_NS)  # type: ignore[arg-type]
 
 
+def test_big_integers_are_found_among_long_floats_and_digit_strings(tmp_path: Path) -> None:
+    """The pre-filter skips floats with 17-digit mantissas and clears digit strings exactly."""
+    path = tmp_path / "ints.mcap"
+    fine = {"view": "front", "scores": [0.12345678901234568, 1e16, 1234567890123456.0], "id": "9" * 20}
+    with TrialWriter(path, metadata=metadata()) as w:
+        w.json("/matcher/scores", fine, T0_NS)
+        for payload in ({**fine, "n": -(2**53) - 1}, {**fine, "deep": [{"x": [2**60]}]}):
+            with pytest.raises(RecordingError, match="past 2\\*\\*53"):
+                w.json("/matcher/scores", payload, T0_NS)
+        w.json("/matcher/scores", {**fine, "n": 2**53}, T0_NS)  # the largest safe one is fine
+    assert open_trial(path).json_messages("/matcher/scores") == [fine, {**fine, "n": 2**53}]
+
+
+@pytest.mark.parametrize(
+    ("positions", "message"),
+    [
+        ((0.0, float("nan")), "not finite"),
+        ((float("inf"), 0.0), "not finite"),
+        ((0.0, -np.inf), "not finite"),
+        ((0.0, "x"), "not numbers"),
+        ((0.0, None), "not numbers"),
+    ],
+)
+def test_joint_states_must_be_finite_numbers(writer: TrialWriter, positions: tuple, message: str) -> None:
+    with pytest.raises(RecordingError, match=message):
+        writer.joint_state(JointState(T0_NS, ("a", "b"), positions, (0.0, 0.0)))
+
+
+def test_joint_states_of_numpy_scalars_are_plain_numbers(tmp_path: Path) -> None:
+    path = tmp_path / "js.mcap"
+    positions = (np.float64(0.1), np.float32(0.5), np.int64(2))
+    with TrialWriter(path, metadata=metadata()) as w:
+        w.joint_state(JointState(T0_NS, ("a", "b", "c"), positions, (0.0, -1e-300, 1e300)))
+    (payload,) = open_trial(path).json_messages(schema.JOINT_STATES_TOPIC)
+    assert payload["positions"] == [0.1, 0.5, 2.0] and payload["velocities"] == [0.0, -1e-300, 1e300]
+    assert payload["stamp"] == schema.stamp(T0_NS) and payload["names"] == ["a", "b", "c"]
+
+
 def test_numpy_values_become_json(tmp_path: Path) -> None:
     path = tmp_path / "np.mcap"
     with TrialWriter(path, metadata=metadata()) as w:

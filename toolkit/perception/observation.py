@@ -40,19 +40,32 @@ class Observation:
 
 # Depth cameras (RealSense z16) and our recordings give whole millimetres.
 DEPTH_UNIT_M = 0.001  # a millimetre
+_MAX_MM = np.iinfo(np.uint16).max
 
 
 def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
-    """(H, W) uint16 millimetres of metric depth (0 stays 0 = no reading; beyond 65.535 m -> 0)."""
-    mm = np.rint(np.nan_to_num(depth_m, nan=0.0, posinf=0.0, neginf=0.0) / DEPTH_UNIT_M)
-    mm[(mm < 0) | (mm > np.iinfo(np.uint16).max)] = 0
+    """(H, W) uint16 millimetres of metric depth (0 stays 0 = no reading; NaN, infinite, negative or
+    beyond 65.535 m -> 0).
+
+    Computed in the input's float precision (float32 for an Observation), rounded half to even.
+    Two passes write arrays (the division, the cast) and the rest works in place; the masking of
+    readings out of range runs only when the minimum or maximum says there is one (NaN propagates
+    through both), which a rendered or camera depth rarely has.
+    """
+    depth = np.asarray(depth_m)
+    mm = np.divide(depth, DEPTH_UNIT_M, dtype=np.result_type(depth.dtype, np.float32))
+    np.rint(mm, out=mm)
+    if mm.size and not (mm.min() >= 0 and mm.max() <= _MAX_MM):
+        mm[~((mm >= 0) & (mm <= _MAX_MM))] = 0  # the comparisons are False for NaN
     return mm.astype(np.uint16)
 
 
 def depth_from_millimetres(depth_mm: np.ndarray) -> np.ndarray:
     """(H, W) float32 metres of uint16 millimetres; `depth_from_millimetres(depth_to_millimetres(d))`
     is what a millimetre depth camera would have given, and is a fixed point of the pair."""
-    return depth_mm.astype(np.float32) / np.float32(1000.0)
+    metres = np.asarray(depth_mm).astype(np.float32)  # a new array, divided in place
+    metres /= np.float32(1000.0)
+    return metres
 
 
 def quantised(observation: Observation) -> Observation:

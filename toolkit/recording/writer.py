@@ -19,6 +19,16 @@ Two choices shape the file:
   thus loses at most about the last second (`recover` salvages the rest).
   The file is written in place, not renamed at the end, for that reason.
   Data reaches the OS, not the disk: a power cut can lose more (no fsync).
+- **No dearer per message than serialising by hand.** Beyond the plain
+  serialisation a user would write (protobuf `SerializeToString`, JPEG,
+  depth to uint16 mm, `json.dumps`), TrialWriter adds only its checks, and
+  keeps them cheap: payloads of known structure (joint states, camera
+  poses) are encoded directly with no walk over them; NaN is refused by the
+  encoder itself (`allow_nan=False`) or by the repr of the floats; only
+  trial-defined JSON payloads are looked at for integers past 2**53, and the
+  exact walk runs only when the encoded text holds a 16-digit integer token.
+  bench/bench_recording.py measures it against the bare `mcap` writer fed
+  that plain serialisation of the same objects.
 """
 
 from __future__ import annotations
@@ -49,8 +59,14 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 DEFAULT_CHUNK_SIZE = 1024 * 1024
-# 2**53 has 16 digits; Python writes floats of 1e16 and more with an exponent.
-_LONG_DIGITS = re.compile(r"\d{16}")
+# An integer token of 16 digits or more (2**53 has 16): a digit run neither preceded by a digit or
+# `.` nor followed by a digit, `.` or an exponent. Python writes every float with a `.` or an
+# exponent (1e16 and beyond with an exponent), so floats never match, however many digits their
+# mantissa has; digits inside strings may, and the exact check that follows clears them.
+_LONG_INTEGER = re.compile(r"(?<![\d.])\d{16,}(?![\d.eE])")
+# Whether a depth image is whole millimetres is checked on every this-many rows (see observation()).
+_DEPTH_CHECK_ROW_STEP = 8
+_TIME_TYPES = (int, np.integer)
 _PROTO_CLASSES = {
     schema.RAW_IMAGE: ("RawImage_pb2", "RawImage"),
     schema.COMPRESSED_IMAGE: ("CompressedImage_pb2", "CompressedImage"),
@@ -199,6 +215,9 @@ class TrialWriter:
         self._last_time_ns = -1
         self._warned_depth = False
         self._names_json: dict[tuple[str, ...], str] = {}
+        self._pb: dict[str, Any] = {
+            name: proto_class(name) for name in _PROTO_CLASSES
+        }  # once, not per message
         self._closed = False
         self._lock = threading.Lock()
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
@@ -238,7 +257,10 @@ class TrialWriter:
         if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
             raise RecordingError(f"{where}: world_from_camera must be a finite 4x4, got shape {pose.shape}")
         depth_mm = schema.depth_to_mm(depth)
-        if not self._warned_depth and not np.array_equal(schema.depth_from_mm(depth_mm), depth):
+        # Advice only (the file keeps whole mm either way), so checked on every 8th row: depth that
+        # was never quantised differs from whole mm almost everywhere, and 1/8 of the work finds it.
+        rows = slice(None, None, _DEPTH_CHECK_ROW_STEP)
+        if not self._warned_depth and not np.array_equal(schema.depth_from_mm(depth_mm[rows]), depth[rows]):
             self._warned_depth = True
             log.warning(
                 "%s: depth is not quantised to whole mm; the recording keeps quantise_depth_m(depth), "
@@ -259,16 +281,14 @@ class TrialWriter:
                 True,
             )
             self._proto(schema.calibration_topic(view), self._calibration(frame, t, intr), t, False)
-            self._json(
-                schema.pose_topic(view),
-                {
-                    "stamp": schema.stamp(t),
-                    "parent_frame_id": schema.WORLD_FRAME,
-                    "child_frame_id": frame,
-                    "world_from_camera": pose.tolist(),
-                },
-                t,
-            )
+            pose_payload = {
+                "stamp": schema.stamp(t),
+                "parent_frame_id": schema.WORLD_FRAME,
+                "child_frame_id": frame,
+                "world_from_camera": pose.tolist(),
+            }
+            # Known structure, finite floats (checked above) and a stamp: one encoder call, no checks.
+            self._add_json_bytes(schema.pose_topic(view), _ENCODER.encode(pose_payload).encode(), t)
             quat = schema.quat_xyzw_from_rotation(pose[:3, :3])
             self._proto(schema.TF_TOPIC, self._transforms(frame, pose[:3, 3], quat, t), t, False)
             self._maybe_flush()
@@ -300,7 +320,7 @@ class TrialWriter:
         )
         if not ok:
             raise RecordingError(f"{self.path}: JPEG encoding of an execution frame of {view!r} failed")
-        msg = proto_class(schema.COMPRESSED_IMAGE)(
+        msg = self._pb[schema.COMPRESSED_IMAGE](
             frame_id=schema.camera_frame(view), data=jpeg.tobytes(), format=schema.JPEG_FORMAT
         )
         _set_stamp(msg, time_ns)
@@ -320,12 +340,8 @@ class TrialWriter:
             )
         with self._lock:
             self._check_time(time_ns)
-            self._proto(
-                schema.TF_TOPIC,
-                self._transforms(schema.END_EFFECTOR_FRAME, position, quat, time_ns),
-                time_ns,
-                False,
-            )
+            msg = self._transforms(schema.END_EFFECTOR_FRAME, position, quat, time_ns)
+            self._proto(schema.TF_TOPIC, msg, time_ns, False)
             self._maybe_flush()
 
     def joint_state(self, js: JointState) -> None:
@@ -338,10 +354,19 @@ class TrialWriter:
         names = self._names_json.get(js.names)
         if names is None:
             names = self._names_json[js.names] = json.dumps(list(js.names), separators=(",", ":"))
-        # Written by hand: json.dumps and its checks cost twice the MCAP writer's own work per message.
-        positions = ",".join(map(float.__repr__, map(float, js.positions)))
-        velocities = ",".join(map(float.__repr__, map(float, js.velocities)))
-        if "n" in positions or "n" in velocities:  # nan, inf: not JSON
+        # The structure is known, so the bytes are built directly, compact: float() makes every value
+        # a JSON number (numpy scalars included) and a float's repr is a JSON number but for nan and
+        # inf, the only reprs with an "n". Formatting the 18 floats is most of the cost, as it is in
+        # json.dumps of the payload dict (~15% slower than this; an encoder call per list is slower
+        # still); no integer can be past 2**53 here, so none is looked for.
+        try:
+            positions = ",".join(map(float.__repr__, map(float, js.positions)))
+            velocities = ",".join(map(float.__repr__, map(float, js.velocities)))
+        except (TypeError, ValueError) as exc:
+            raise RecordingError(
+                f"{self.path}: joint state at {js.time_ns} ns is not numbers ({exc})"
+            ) from exc
+        if "n" in positions or "n" in velocities:
             raise RecordingError(f"{self.path}: joint state at {js.time_ns} ns is not finite")
         sec, nsec = divmod(int(js.time_ns), 1_000_000_000)
         data = (
@@ -402,7 +427,7 @@ class TrialWriter:
     def _check_time(self, time_ns: int) -> None:
         if self._closed:
             raise RecordingError(f"{self.path}: the writer is closed")
-        if not isinstance(time_ns, int | np.integer) or time_ns < 0:
+        if not isinstance(time_ns, _TIME_TYPES) or time_ns < 0:
             raise RecordingError(f"{self.path}: times are non-negative integer ns, got {time_ns!r}")
         if time_ns < self._last_time_ns:
             raise RecordingError(
@@ -462,21 +487,22 @@ class TrialWriter:
             )
         self._mcap.add(channel, int(time_ns), data, publish_time_ns=int(time_ns), bulk=False)
 
-    @staticmethod
-    def _raw_image(frame: str, time_ns: int, pixels: np.ndarray, encoding: str, bytes_per_px: int) -> Any:
+    def _raw_image(
+        self, frame: str, time_ns: int, pixels: np.ndarray, encoding: str, bytes_per_px: int
+    ) -> Any:
         h, w = pixels.shape[:2]
+        # One copy into bytes (none for contiguous little-endian pixels before it); protobuf wants bytes.
         data = np.ascontiguousarray(pixels.astype(pixels.dtype.newbyteorder("<"), copy=False)).tobytes()
-        msg = proto_class(schema.RAW_IMAGE)(
+        msg = self._pb[schema.RAW_IMAGE](
             frame_id=frame, width=w, height=h, encoding=encoding, step=w * bytes_per_px, data=data
         )
         _set_stamp(msg, time_ns)
         return msg
 
-    @staticmethod
-    def _calibration(frame: str, time_ns: int, intr: Intrinsics) -> Any:
+    def _calibration(self, frame: str, time_ns: int, intr: Intrinsics) -> Any:
         # The schema puts pixel centres at integer coordinates, the toolkit at +0.5 (schema.py).
         cx, cy = intr.cx - 0.5, intr.cy - 0.5
-        msg = proto_class(schema.CAMERA_CALIBRATION)(
+        msg = self._pb[schema.CAMERA_CALIBRATION](
             frame_id=frame,
             width=intr.width,
             height=intr.height,
@@ -489,15 +515,16 @@ class TrialWriter:
         _set_stamp(msg, time_ns)
         return msg
 
-    @staticmethod
-    def _transforms(child: str, translation_m: np.ndarray, quat_xyzw: np.ndarray, time_ns: int) -> Any:
-        msg = proto_class(schema.FRAME_TRANSFORMS)()
+    def _transforms(self, child: str, translation_m: np.ndarray, quat_xyzw: np.ndarray, time_ns: int) -> Any:
+        """translation_m (3,) and quat_xyzw (4,) float64 arrays (the callers' checks made them so)."""
+        msg = self._pb[schema.FRAME_TRANSFORMS]()
         tf = msg.transforms.add()
         _set_stamp(tf, time_ns)
         tf.parent_frame_id = schema.WORLD_FRAME
         tf.child_frame_id = child
-        tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in translation_m)
-        tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = (float(v) for v in quat_xyzw)
+        translation, rotation = tf.translation, tf.rotation
+        translation.x, translation.y, translation.z = translation_m.tolist()
+        rotation.x, rotation.y, rotation.z, rotation.w = quat_xyzw.tolist()
         return msg
 
 
@@ -542,7 +569,7 @@ def encode_json(payload: Mapping[str, Any], *, topic: str, where: str) -> bytes:
         text = _ENCODER.encode(payload)
     except (TypeError, ValueError) as exc:
         raise RecordingError(f"{where}: {topic} payload is not JSON: {exc}") from exc
-    if _LONG_DIGITS.search(text):  # only then can an integer be past 2**53 (floats use exponents)
+    if _LONG_INTEGER.search(text):  # only then can an integer be past 2**53: a rare, exact walk
         _check_safe_integers(json.loads(text), topic=topic, where=where)
     return text.encode()
 
