@@ -388,21 +388,15 @@ class TrialWriter:
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer) and close it; closing twice is harmless."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-        self._stop.set()
-        self._flusher.join()
-        try:
-            self._mcap.finish()
-        finally:
-            self._file.close()
+        self._end(finish=True)
 
     def abort(self) -> None:
         """Write out what was written and close the file *without* finishing it: it stays as a killed
         trial leaves it (no summary, no footer; `open_trial` refuses it, `recover` salvages it), for
         a trial that failed and must be flagged as interrupted. Harmless after close()."""
+        self._end(finish=False)
+
+    def _end(self, *, finish: bool) -> None:
         with self._lock:
             if self._closed:
                 return
@@ -410,7 +404,10 @@ class TrialWriter:
         self._stop.set()
         self._flusher.join()
         try:
-            self._mcap.flush()
+            if finish:
+                self._mcap.finish()
+            else:
+                self._mcap.flush()
         finally:
             self._file.close()
 
