@@ -65,8 +65,9 @@ class TopicInfo:
 
     @property
     def rate_hz(self) -> float | None:
-        """Messages per second between the first and the last (None for fewer than two)."""
-        if self.count < 2 or self.last_ns <= self.first_ns:
+        """Messages per second between the first and the last (None for fewer than two, or when they
+        span under 0.1 s: events such as a name's two matcher queries have no rate)."""
+        if self.count < 2 or self.last_ns - self.first_ns < 100_000_000:
             return None
         return (self.count - 1) / ((self.last_ns - self.first_ns) / 1e9)
 
