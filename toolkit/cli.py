@@ -24,6 +24,7 @@ import typer
 
 from toolkit.dataset import commands as data_commands
 from toolkit.errors import NametkError
+from toolkit.evaluate import commands as evaluate_commands
 from toolkit.matcher import commands as matcher_commands
 from toolkit.model import commands as model_commands
 from toolkit.model import predict_command
@@ -80,6 +81,7 @@ _command(train_app, "imdetr", model_commands.imdetr)
 _command(train_app, "matcher", matcher_commands.matcher)
 _command(app, "predict", predict_command.predict)
 _command(app, "run", trial_commands.run)
+_command(app, "evaluate", evaluate_commands.evaluate)
 _command(logs_app, "info", logs_commands.info)
 _command(logs_app, "verify", logs_commands.verify)
 _command(logs_app, "recover", logs_commands.recover)

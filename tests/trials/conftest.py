@@ -9,7 +9,7 @@ import pytest
 
 from toolkit.sim.catalog import Catalog, default_catalog
 from toolkit.trials.pipeline import Pipeline, parse_pipeline
-from toolkit.trials.records import SceneTask, TrialSpec
+from toolkit.trials.records import SceneTask, TrialResult, TrialSpec
 from toolkit.trials.run import checkpoint_dirs, provenance
 
 PIPELINE_TEXT = """
@@ -64,3 +64,27 @@ def outcome_of(run_dir: Path, trial_id: str) -> dict[str, object]:
 
 def row_of(run_dir: Path, trial_id: str) -> dict[str, object]:
     return dict(json.loads((run_dir / "trials" / f"{trial_id}.json").read_text(encoding="utf-8")))
+
+
+def run_named(
+    tmp: Path, pipeline: Pipeline, catalog: Catalog, *, shown: str
+) -> tuple[Path, list[TrialResult]]:
+    """The hand-built naming case: name the cola can "Bob" (showing `shown`), then put Bob on the tray."""
+    from tests.trials import scenes
+    from toolkit.trials.run import run_scene_task
+
+    table = scenes.table_scene(catalog)
+    specs = [
+        scenes.naming_spec(tmp / "scenes", catalog, table, shown=shown),
+        scenes.place_spec(tmp / "scenes", table, view="front"),
+    ]
+    run_dir = tmp / "run"
+    return run_dir, run_scene_task(scene_task(run_dir, pipeline, specs))
+
+
+@pytest.fixture(scope="session")
+def named_right(
+    tmp_path_factory: pytest.TempPathFactory, pipeline: Pipeline, catalog: Catalog
+) -> tuple[Path, list[TrialResult]]:
+    """The naming case done right, run once per session (naming succeeds, the pick-and-place too)."""
+    return run_named(tmp_path_factory.mktemp("right"), pipeline, catalog, shown="cola_can")

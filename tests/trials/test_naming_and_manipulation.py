@@ -8,30 +8,13 @@ import numpy as np
 import pytest
 
 from tests.trials import scenes
-from tests.trials.conftest import outcome_of, row_of, scene_task
+from tests.trials.conftest import outcome_of, row_of, run_named, scene_task
 from toolkit.matcher.memory import ObjectMemory
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.scene import SceneSpec
 from toolkit.trials.pipeline import Pipeline
 from toolkit.trials.records import TrialResult
 from toolkit.trials.run import run_scene_task
-
-
-def _run(tmp: Path, pipeline: Pipeline, catalog: Catalog, *, shown: str) -> tuple[Path, list[TrialResult]]:
-    table = scenes.table_scene(catalog)
-    specs = [
-        scenes.naming_spec(tmp / "scenes", catalog, table, shown=shown),
-        scenes.place_spec(tmp / "scenes", table, view="front"),
-    ]
-    run_dir = tmp / "run"
-    return run_dir, run_scene_task(scene_task(run_dir, pipeline, specs))
-
-
-@pytest.fixture(scope="module")
-def named_right(
-    tmp_path_factory: pytest.TempPathFactory, pipeline: Pipeline, catalog: Catalog
-) -> tuple[Path, list[TrialResult]]:
-    return _run(tmp_path_factory.mktemp("right"), pipeline, catalog, shown="cola_can")
 
 
 def test_a_named_object_is_picked_by_its_name(named_right: tuple[Path, list[TrialResult]]) -> None:
@@ -55,7 +38,7 @@ def test_naming_the_wrong_object_fails_the_manipulation_at_the_match(
 ) -> None:
     # The user shows the soda can while saying "the cola can is Bob": the robot remembers the soda
     # can, and "put Bob on the wooden tray" picks it.
-    run_dir, (naming, manipulation) = _run(tmp_path, pipeline, catalog, shown="soda_can")
+    run_dir, (naming, manipulation) = run_named(tmp_path, pipeline, catalog, shown="soda_can")
     assert naming.success  # the naming itself did what it was shown
     assert not manipulation.success and manipulation.reason == "wrong match"
     targets = outcome_of(run_dir, manipulation.trial_id)["details"]["targets"]  # type: ignore[index]

@@ -32,7 +32,7 @@ from toolkit.sim.catalog import Catalog
 from toolkit.sim.pickplace import EpisodeConfig, Perceived, PickPlaceOutcome, run_pick_place
 from toolkit.sim.render import ViewTruth
 from toolkit.sim.scene import SceneSpec, rebuild
-from toolkit.trials.judge import covered_object, first_failure
+from toolkit.trials.judge import covered_object, first_failure, shows_object
 from toolkit.trials.observe import Cameras, instruction_payload, record_look, target_payload, truth_payload
 from toolkit.trials.recorder import TrialRecorder
 from toolkit.trials.records import TrialOutcome, TrialSpec
@@ -72,7 +72,7 @@ def run_manipulation_trial(
             role: _judged(target, seen, truths[0]) for role, target in (("src", plan.src), ("dst", plan.dst))
         }
         episode_outcome = None
-        if _acts(plan, instruction):
+        if acts(plan, instruction):
 
             def look_again() -> Perceived:
                 again, replan = look()
@@ -95,10 +95,10 @@ def run_manipulation_trial(
                 if film is not None:
                     film.close()
     recorder.json("/ground_truth", truth_payload(scene, instruction, truths))
-    return _verdict(instruction, plan, judged, truths[0], episode_outcome, naming_ok)
+    return judge_manipulation(instruction, plan, judged, truths[0], episode_outcome, naming_ok)
 
 
-def _acts(plan: Plan, instruction: Instruction) -> bool:
+def acts(plan: Plan, instruction: Instruction) -> bool:
     """The robot moves: the plan is a complete pick-and-place (and the judge knows the pair to check)."""
     return (
         plan.prediction.instruction_class == "pick-and-place"
@@ -109,7 +109,7 @@ def _acts(plan: Plan, instruction: Instruction) -> bool:
 
 
 def _index(value: int | None) -> int:
-    assert value is not None  # `_acts` checked it
+    assert value is not None  # `acts` checked it
     return value
 
 
@@ -126,7 +126,7 @@ def _judged(target: Target | None, seen: Seen, truth: ViewTruth) -> dict[str, An
     return target_payload(target, covered)
 
 
-def _verdict(
+def judge_manipulation(
     instruction: Instruction,
     plan: Plan,
     judged: dict[str, dict[str, Any] | None],
@@ -134,6 +134,9 @@ def _verdict(
     episode: PickPlaceOutcome | None,
     naming_ok: bool | None,
 ) -> TrialOutcome:
+    """The verdict of a manipulation: `judged` holds each role's target with the object the judge
+    found under it (`judged_object_index`), `episode` what physics made of it (None: the robot did
+    not move)."""
     predicted = plan.prediction.instruction_class
     grounding = score_prediction(plan.prediction, instruction, truth)
     class_ok = predicted == instruction.instruction_class
@@ -141,12 +144,14 @@ def _verdict(
         "plan_problem": plan.problem,
         "targets": judged,
         "episode": None if episode is None else episode.to_dict(),
+        # I-MDETR's own BR (its box even for a name), as the model benchmarks count it.
+        "imdetr_boxes_ok": grounding.boxes_ok,
     }
     common: dict[str, Any] = {
         "predicted_class": predicted,
         "class_ok": class_ok,
         "phrases_ok": grounding.phrases_ok,
-        "boxes_ok": grounding.boxes_ok,
+        "boxes_ok": _system_boxes_ok(instruction, plan, truth),
         "details": details,
     }
     if instruction.instruction_class != "pick-and-place":
@@ -184,6 +189,23 @@ def _verdict(
         naming_ok=naming_ok,
         **common,
     )
+
+
+def _system_boxes_ok(instruction: Instruction, plan: Plan, truth: ViewTruth) -> bool | None:
+    """BR of the system, as the paper counts it: each role's box, I-MDETR's own for a typed phrase
+    and the matcher's proposal for a name, has IoU > 0.5 with the intended object's visible box (None
+    for an instruction without targets)."""
+    if instruction.instruction_class != "pick-and-place":
+        return None
+    wanted = {"src": instruction.src_index, "dst": instruction.dst_index}
+    for role, target in (("src", plan.src), ("dst", plan.dst)):
+        index = wanted[role]
+        if target is None or index is None:
+            return False
+        box = target.box_xyxy if target.source == "matcher" else (target.phrase and target.phrase.box_xyxy)
+        if not box or not shows_object(truth, box, index):
+            return False
+    return True
 
 
 def _chosen(plan: Plan, from_matcher: dict[str, bool], *, matcher: bool) -> bool:

@@ -69,6 +69,18 @@ def run_naming_trial(
             record_look(recorder, seen, prediction)
             looked.append((seen, truth, prediction))
     recorder.json("/ground_truth", truth_payload(scene, instruction, [t for _, t, _ in looked]))
+    return name_and_judge(spec, system, recorder, looked)
+
+
+def name_and_judge(
+    spec: TrialSpec, system: System, recorder: TrialRecorder, looked: list[tuple[Seen, ViewTruth, Prediction]]
+) -> TrialOutcome:
+    """The naming decision on views already read (the instruction's own view first), the memory's
+    update, and the judge's verdict; a live trial and a replay of its recording both end here."""
+    instruction = spec.parsed
+    matcher = system.matcher
+    if matcher is None:
+        raise TrialError(f"naming trial {spec.trial_id} needs a matcher with a memory")
     primary = looked[0][2]
     name = _best(primary, "name")
     stored: list[tuple[str, bool]] = []

@@ -316,6 +316,7 @@ def _run_trial(
         "instruction_id": spec.instruction_id,
         "scene_id": spec.scene_id,
         "pair_id": spec.pair_id,
+        "shows_index": "" if spec.shows_index is None else str(spec.shows_index),
         "table_scene_id": task.table_scene_id,
         "view": spec.instruction["view"],
         "text": spec.instruction["text"],

@@ -1,0 +1,74 @@
+"""`nametk evaluate`: score checkpoints on a recorded run by replaying its trials."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def evaluate(
+    run_dir: Annotated[Path, typer.Argument(help="run folder written by `nametk run`")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="evaluation folder (default: RUN_DIR/eval)")
+    ] = None,
+    imdetr: Annotated[Path | None, typer.Option(help="I-MDETR checkpoint (default: the run's)")] = None,
+    matcher: Annotated[Path | None, typer.Option(help="matcher checkpoint (default: the run's)")] = None,
+    views: Annotated[
+        int | None, typer.Option(help="views memorised per name, 1-4 (default: all recorded)")
+    ] = None,
+    resim: Annotated[
+        bool, typer.Option(help="re-simulate trials whose new targets differ from the recorded")
+    ] = False,
+    workers: Annotated[int, typer.Option(help="worker processes")] = 2,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Replay a run's recorded trials through I-MDETR and the matcher and write the paper's metrics.
+
+    Writes EVAL/trials.parquet (one row per trial) and EVAL/metrics.json (ICR, PR, BR, SR per condition,
+    process and ambiguity, with n, k and 95% intervals; with vs without naming paired). Exits 1 when a
+    recording could not be evaluated (the others are).
+
+    Example:
+
+        nametk evaluate runs/demo --out runs/demo/eval --workers 2
+    """
+    from toolkit.errors import TrialError
+    from toolkit.evaluate.evaluate import evaluate_run
+    from toolkit.evaluate.metrics import summary_lines
+    from toolkit.evaluate.replay import ReplayConfig
+
+    if views is not None and not 1 <= views <= 4:
+        raise TrialError(f"--views must be 1-4, got {views}")
+    dirs = _run_checkpoints(run_dir) if imdetr is None or matcher is None else {}
+    config = ReplayConfig(
+        imdetr_dir=str((imdetr or Path(dirs["imdetr"])).resolve()),
+        matcher_dir=str((matcher or Path(dirs["matcher"])).resolve()),
+        views=views,
+        resim=resim,
+    )
+    target = out or run_dir / "eval"
+    table, metrics = evaluate_run(run_dir, target, config, workers=workers, progress=progress)
+    typer.echo("\n".join(summary_lines(metrics)))
+    errors = metrics["errors"]
+    typer.echo(
+        f"{len(table) - len(errors)}/{len(table)} trials evaluated in {metrics['wall_s']:.0f} s -> {target}"
+    )
+    if errors:
+        for e in errors:
+            typer.secho(f"error: {e['error']}", err=True, fg=typer.colors.RED)
+        raise typer.Exit(code=1)
+
+
+def _run_checkpoints(run_dir: Path) -> dict[str, str]:
+    import json
+
+    from toolkit.errors import TrialError
+    from toolkit.trials.index import RUN_FILE
+
+    path = run_dir / RUN_FILE
+    if not path.is_file():
+        raise TrialError(f"{run_dir} is not a run folder (no {RUN_FILE}; make one with `nametk run`)")
+    provenance = json.loads(path.read_text(encoding="utf-8"))["provenance"]
+    return dict(json.loads(provenance["checkpoint_dirs"]))

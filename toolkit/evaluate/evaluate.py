@@ -1,0 +1,102 @@
+"""`nametk evaluate`: replay a recorded run under some checkpoints and write the per-trial table and metrics.
+
+    EVAL_DIR/trials.parquet   one row per trial: ids, condition, kind, class, ambiguity, ICR/PR/BR/SR
+                              outcomes, the reason, the recorded outcome beside, gt_source, status/error
+    EVAL_DIR/metrics.json     `toolkit.evaluate.metrics.compute_metrics` of it, with the run's provenance
+                              and what was scored
+
+Scenes replay in parallel through `toolkit.executor` (one task per table
+scene and condition, models loaded once per worker). A recording that cannot
+be read is an `error` row naming the file; the rest is evaluated.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import defaultdict
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from toolkit.errors import TrialError
+from toolkit.evaluate.metrics import compute_metrics
+from toolkit.evaluate.replay import ReplayConfig, ReplayTask, replay_task
+
+EVAL_TABLE = "trials.parquet"
+METRICS_FILE = "metrics.json"
+
+
+def plan_replay(run_dir: Path, config: ReplayConfig) -> list[ReplayTask]:
+    """The run's finished trials grouped as they ran: per table scene and condition, naming first."""
+    from toolkit.trials.index import INDEX_FILE, read_index
+
+    if not (run_dir / INDEX_FILE).is_file():
+        raise TrialError(f"{run_dir} is not a run folder (no {INDEX_FILE}; make one with `nametk run`)")
+    index = read_index(run_dir)
+    finished = index[index["status"] == "finished"]
+    groups: dict[tuple[str, str], list[tuple[str, str, str]]] = defaultdict(list)
+    for row in finished.sort_values(["kind", "trial_id"], key=lambda c: c.map(_order)).itertuples():
+        groups[(str(row.table_scene_id), str(row.condition))].append(
+            (str(row.trial_id), str(row.kind), str(row.file))
+        )
+    return [
+        ReplayTask(str(run_dir), scene, condition, tuple(files), config)
+        for (scene, condition), files in sorted(groups.items())
+    ]
+
+
+def _order(value: object) -> object:
+    return {"naming": 0, "manipulation": 1}.get(str(value), value)
+
+
+def evaluate_run(
+    run_dir: Path, out_dir: Path, config: ReplayConfig, *, workers: int | None = None, progress: bool = True
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Replay `run_dir` under `config`, write EVAL_DIR's table and metrics; returns both."""
+    from toolkit.executor import make_executor
+    from toolkit.progress import progress_bar
+
+    t0 = time.perf_counter()
+    tasks = plan_replay(Path(run_dir), config)
+    if not tasks:
+        raise TrialError(f"{run_dir} has no finished trials to evaluate")
+    rows: list[dict[str, Any]] = []
+    with make_executor(workers) as executor:
+        if progress:
+            with progress_bar() as bar:
+                job = bar.add_task("replayed trials", total=sum(len(t.files) for t in tasks))
+                for found in executor.map_unordered(replay_task, tasks):
+                    rows.extend(found)
+                    bar.advance(job, len(found))
+        else:
+            for found in executor.map_unordered(replay_task, tasks):
+                rows.extend(found)
+    table = pd.DataFrame(rows).sort_values("trial_id", kind="stable").reset_index(drop=True)
+    metrics = compute_metrics(table)
+    metrics["scored"] = asdict(config)
+    metrics["run"] = _run_facts(Path(run_dir))
+    metrics["wall_s"] = round(time.perf_counter() - t0, 2)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table.to_parquet(out_dir / EVAL_TABLE, index=False)
+    (out_dir / METRICS_FILE).write_text(
+        json.dumps(metrics, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"
+    )
+    return table, metrics
+
+
+def _run_facts(run_dir: Path) -> dict[str, Any]:
+    from toolkit.trials.index import RUN_FILE
+
+    path = run_dir / RUN_FILE
+    if not path.is_file():
+        return {"run_dir": str(run_dir)}
+    raw = json.loads(path.read_text(encoding="utf-8"))
+    return {
+        "run_dir": str(run_dir),
+        "run_id": raw.get("run_id"),
+        "provenance": raw.get("provenance"),
+        "pipeline": raw.get("pipeline", {}).get("source"),
+    }

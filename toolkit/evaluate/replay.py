@@ -1,0 +1,297 @@
+"""Replaying recorded trials through I-MDETR and the matcher: a model scored on the trials as recorded.
+
+The recordings, not the simulator, are the input: each trial's observation
+(RGB-D at whole millimetres, its calibration and exact pose) goes through
+the same system code a live trial runs (`toolkit.trials.system`), under
+the checkpoints being scored. With naming, a table scene's naming trials are
+replayed first and fill a fresh memory; its manipulation trials then use it.
+
+SR of a replayed manipulation:
+- the system does not act (another class, a role without a phrase, a name it
+  cannot find): known, as in a live trial;
+- it acts on the same proposals the recorded robot acted on: the recorded
+  physical outcome stands (the proposals of an observation are deterministic);
+- it acts on other proposals: unknown, reported as such and never guessed,
+  unless `resim` re-executes the trial in MuJoCo from its recorded scene spec
+  (the one place the evaluator uses the simulator).
+
+The judge's truth comes from the trial's `/ground_truth` topic (the
+simulator's boxes; `gt_source = "sim"` per trial), so boxes, not masks,
+decide which object a new target covers (the paper's IoU > 0.5 against the
+object's visible box).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from toolkit.errors import NametkError
+from toolkit.evaluate.grounding import IOU_THRESHOLD, iou_xyxy
+from toolkit.sim.render import ObjectBox, ViewTruth
+
+if TYPE_CHECKING:
+    from toolkit.recording.reader import TrialLog
+    from toolkit.trials.records import TrialOutcome, TrialSpec
+    from toolkit.trials.system import Seen, System, Target
+
+log = logging.getLogger(__name__)
+
+GT_SOURCE = "sim"
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """What is scored: checkpoint folders, views memorised per name (None: every recorded view),
+    the matcher's rule, the phrase grammar, and whether unknown outcomes are re-simulated."""
+
+    imdetr_dir: str
+    matcher_dir: str
+    views: int | None = None
+    match_rule: str = "most_matched"
+    phrase_grammar: bool = True
+    resim: bool = False
+
+
+@dataclass(frozen=True)
+class ReplayTask:
+    """One table scene under one condition: its recordings in run order (naming first)."""
+
+    run_dir: str
+    table_scene_id: str
+    condition: str
+    files: tuple[tuple[str, str, str], ...]  # (trial_id, kind, file relative to run_dir)
+    config: ReplayConfig
+
+    @property
+    def name(self) -> str:
+        return f"replay of scene {self.table_scene_id} ({self.condition}, {len(self.files)} trials)"
+
+
+@functools.lru_cache(maxsize=2)
+def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool) -> tuple[Any, Any]:
+    """The predictor and the matcher's embedder, loaded once per worker process."""
+    from toolkit.matcher.checkpoint import load_embedder
+    from toolkit.model.checkpoint import load_checkpoint
+
+    imdetr = load_checkpoint(Path(imdetr_dir))
+    imdetr.phrase_grammar = phrase_grammar
+    return imdetr, load_embedder(Path(matcher_dir))
+
+
+def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
+    """Replay a scene's trials in order (worker side): one row per trial, errors per file."""
+    from toolkit.matcher.matching import FewShotMatcher
+    from toolkit.matcher.memory import ObjectMemory
+    from toolkit.trials.system import System
+
+    imdetr, embedder = _models(task.config.imdetr_dir, task.config.matcher_dir, task.config.phrase_grammar)
+    with ObjectMemory(":memory:") as memory:
+        matcher = FewShotMatcher(embedder, memory) if task.condition == "with_naming" else None
+        system = System(imdetr, matcher, match_rule=task.config.match_rule)
+        named: dict[int, bool] = {}
+        rows = []
+        for trial_id, kind, file in task.files:
+            try:
+                row = _replay_file(Path(task.run_dir) / file, kind, system, named, task.config)
+            except NametkError as exc:
+                row = {
+                    "trial_id": trial_id,
+                    "kind": kind,
+                    "condition": task.condition,
+                    "status": "error",
+                    "error": f"{file}: {exc}",
+                }
+            row.setdefault("table_scene_id", task.table_scene_id)
+            rows.append(row)
+        return rows
+
+
+def _replay_file(
+    path: Path, kind: str, system: System, named: dict[int, bool], config: ReplayConfig
+) -> dict[str, Any]:
+    from toolkit.recording.reader import open_trial
+
+    trial = open_trial(path)
+    spec = _spec_of(trial, path)
+    truths = _truths(trial)
+    if kind == "naming":
+        outcome = _replay_naming(trial, spec, system, truths, config)
+        shows = trial.metadata.get("shows_index") or spec.instruction.get("meta", {}).get("shows_index")
+        if shows not in (None, ""):
+            named[int(shows)] = outcome.success
+        sr: bool | None = outcome.success
+    else:
+        outcome, sr = _replay_manipulation(trial, spec, system, truths, named, config)
+    recorded = trial.json_messages("/trial/outcome")[0]
+    return {
+        "trial_id": spec.trial_id,
+        "kind": kind,
+        "condition": spec.condition,
+        "instruction_id": spec.instruction_id,
+        "pair_id": spec.pair_id,
+        "scene_id": spec.scene_id,
+        "table_scene_id": spec.table_scene_id,
+        "view": spec.instruction["view"],
+        "text": spec.instruction["text"],
+        "instruction_class": spec.instruction["instruction_class"],
+        "predicted_class": outcome.predicted_class,
+        "ambiguity": spec.ambiguity,
+        "class_ok": outcome.class_ok,
+        "phrases_ok": outcome.phrases_ok,
+        "boxes_ok": outcome.boxes_ok,
+        "success": sr,
+        "reason": outcome.reason if sr is not None else "unknown",
+        "naming_ok": outcome.naming_ok,
+        "recorded_success": bool(recorded["success"]),
+        "recorded_reason": recorded["reason"],
+        "gt_source": GT_SOURCE,
+        "status": "evaluated",
+        "error": "",
+        "file": str(path),
+    }
+
+
+def _spec_of(trial: TrialLog, path: Path) -> TrialSpec:
+    from toolkit.trials.records import TrialSpec
+
+    meta = trial.metadata
+    truth = trial.json_messages("/ground_truth")
+    if not truth:
+        raise _missing(path, "/ground_truth")
+    shows = meta.get("shows_index", "")
+    return TrialSpec(
+        trial_id=meta["trial_id"],
+        kind=meta["kind"],
+        condition=meta["condition"],
+        instruction_id=meta["instruction_id"],
+        scene_id=meta.get("scene_id", ""),
+        scene_dir="",
+        instruction=truth[0]["instruction"],
+        shows_index=int(shows) if shows else None,
+    )
+
+
+def _missing(path: Path, topic: str) -> NametkError:
+    from toolkit.errors import RecordingError
+
+    return RecordingError(f"{path}: the recording has no {topic} message")
+
+
+def _truths(trial: TrialLog) -> dict[str, ViewTruth]:
+    """The recorded true boxes per view (no masks: the recording keeps boxes for the judge)."""
+    payload = trial.json_messages("/ground_truth")[0]
+    out = {}
+    for view, boxes in payload["views"].items():
+        parsed = tuple(
+            ObjectBox(
+                index=int(b["index"]),
+                catalog_id=str(b["catalog_id"]),
+                box_xyxy=tuple(b["box_xyxy"]),
+                visible_px=int(b["visible_px"]),  # type: ignore[arg-type]
+                visible_fraction=float(b["visible_fraction"]),
+            )
+            for b in boxes
+        )
+        out[view] = ViewTruth(view, np.zeros((0, 0), np.uint8), parsed)
+    return out
+
+
+def _null_recorder() -> Any:
+    from toolkit.trials.clock import TrialClock
+    from toolkit.trials.pipeline import Recording
+    from toolkit.trials.recorder import TrialRecorder
+
+    return TrialRecorder(
+        None, metadata={}, attachments=[], settings=Recording(enabled=False), clock=TrialClock()
+    )
+
+
+def _replay_naming(
+    trial: TrialLog, spec: TrialSpec, system: System, truths: dict[str, ViewTruth], config: ReplayConfig
+) -> TrialOutcome:
+    from toolkit.trials.naming import name_and_judge, naming_views
+    from toolkit.trials.system import perceive
+
+    observations = trial.observations()
+    views = [v for v in naming_views(spec.instruction["view"], 4) if v in observations]
+    if config.views is not None:
+        views = views[: config.views]
+    looked = []
+    for view in views:
+        seen = perceive(observations[view])
+        looked.append((seen, truths[view], system.read(seen, spec.instruction["text"])))
+    return name_and_judge(spec, system, _null_recorder(), looked)
+
+
+def _replay_manipulation(
+    trial: TrialLog,
+    spec: TrialSpec,
+    system: System,
+    truths: dict[str, ViewTruth],
+    named: dict[int, bool],
+    config: ReplayConfig,
+) -> tuple[TrialOutcome, bool | None]:
+    from toolkit.sim.pickplace import PickPlaceOutcome
+    from toolkit.trials.manipulation import acts, judge_manipulation
+    from toolkit.trials.observe import target_payload
+    from toolkit.trials.system import perceive
+
+    instruction = spec.parsed
+    naming_ok = None
+    if spec.condition == "with_naming":
+        names = {s.object_index for s in instruction.spans if s.entity_type == "name"}
+        naming_ok = all(named.get(i, False) for i in names if i is not None)
+    view = instruction.view
+    truth = truths[view]
+    seen = perceive(trial.observations()[view])
+    plan = system.plan(seen, instruction.text)
+    targets = {"src": plan.src, "dst": plan.dst}
+    recorded = trial.json_messages("/trial/outcome")[0]
+    rec_targets = (recorded.get("details") or {}).get("targets") or {}
+    if not acts(plan, instruction):
+        judged = {r: target_payload(t, _covered_by_box(t, seen, truth)) for r, t in targets.items()}
+        return judge_manipulation(instruction, plan, judged, truth, None, naming_ok), None
+    same = bool(recorded.get("executed")) and all(
+        rec_targets.get(r) and rec_targets[r]["proposal_index"] == t.proposal_index  # type: ignore[union-attr]
+        for r, t in targets.items()
+    )
+    if same:
+        judged = {r: target_payload(t, rec_targets[r]["judged_object_index"]) for r, t in targets.items()}
+        episode = PickPlaceOutcome(**recorded["details"]["episode"])
+        outcome = judge_manipulation(instruction, plan, judged, truth, episode, naming_ok)
+        return outcome, outcome.success
+    if config.resim:
+        outcome = _resimulate(trial, spec, system, naming_ok)
+        return outcome, outcome.success
+    judged = {r: target_payload(t, _covered_by_box(t, seen, truth)) for r, t in targets.items()}
+    return judge_manipulation(instruction, plan, judged, truth, None, naming_ok), None
+
+
+def _covered_by_box(target: Target | None, seen: Seen, truth: ViewTruth) -> int | None:
+    """The object whose visible box a chosen proposal's box overlaps with IoU > 0.5 (the best), if any."""
+    if target is None or target.proposal_index is None:
+        return None
+    box = seen.proposals[target.proposal_index].box_xyxy
+    scored = [(iou_xyxy(box, b.box_xyxy), b.index) for b in truth.boxes]
+    best = max(scored, default=(0.0, None))
+    return best[1] if best[0] > IOU_THRESHOLD else None
+
+
+def _resimulate(trial: TrialLog, spec: TrialSpec, system: System, naming_ok: bool | None) -> TrialOutcome:
+    """Run the trial again in MuJoCo from its recorded scene spec, under the models being scored."""
+    from toolkit.sim.catalog import default_catalog
+    from toolkit.sim.pickplace import EpisodeConfig
+    from toolkit.sim.scene import SceneSpec
+    from toolkit.trials.manipulation import run_manipulation_trial
+
+    scene = SceneSpec.from_dict(json.loads(trial.metadata["scene_spec"]))
+    return run_manipulation_trial(
+        spec, scene, default_catalog(), system, _null_recorder(), naming_ok=naming_ok, episode=EpisodeConfig()
+    )
