@@ -97,13 +97,17 @@ def _demo(
     workers: int = typer.Option(2, help="Worker processes for the trials."),
 ) -> None:
     """Run the main job on the small embedded default: `pipelines/demo.toml` (about 20 naming and
-    manipulation trials over both conditions, each recorded into MCAP under OUT/run), after one
-    7-object scene with its 4 views (OUT/scene, for `nametk predict`).
+    manipulation trials over both conditions, each recorded into MCAP under OUT/run), then their
+    replay through the models (OUT/run/eval), after one 7-object scene with its 4 views (OUT/scene,
+    for `nametk predict`).
 
     Example: nametk demo --out out/demo
     """
+    run_dir = Path(out) / "run"
     sim_commands.scene(out=Path(out) / "scene", seed=0, objects=7, include=None, robot=True)
-    trial_commands.run(pipeline=DEMO_PIPELINE, out=Path(out) / "run", workers=workers, progress=True)
+    trial_commands.run(pipeline=DEMO_PIPELINE, out=run_dir, workers=workers, progress=True)
+    evaluate_commands.evaluate(run_dir=run_dir, out=run_dir / "eval", imdetr=None, matcher=None, views=None,
+                               resim=False, workers=workers, progress=True)
 
 
 _command(app, "demo", _demo)
