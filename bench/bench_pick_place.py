@@ -15,7 +15,6 @@ is one run of `--pairs` consecutive seeds; all runs go into one JSON.
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import time
 from typing import Any
@@ -25,20 +24,10 @@ from rich.progress import Progress
 import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 from bench.machine import write_result
 from toolkit.errors import NametkError
+from toolkit.evaluate.statistics import Rate
 from toolkit.sim.catalog import default_catalog
 from toolkit.sim.pickplace import run_scene_episode
 from toolkit.sim.pickplace_command import scene_for
-
-
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion k/n."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    denom = 1 + z * z / n
-    center = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, center - half), min(1.0, center + half))
 
 
 def run_one(seed: int, view: str | None) -> dict[str, Any]:
@@ -67,7 +56,7 @@ def run_seeds(first_seed: int, pairs: int, view: str | None, progress: Progress)
         rows.append(run_one(first_seed + i, view))
         progress.advance(task)
     n, k = len(rows), sum(r["success"] for r in rows)
-    low, high = wilson_interval(k, n)
+    low, high = Rate(k, n).wilson95()
     return {
         "n": n,
         "k": k,
@@ -97,7 +86,7 @@ def main() -> None:
         for base in args.seed_bases or [5000]:
             runs.append(run_seeds(base, args.pairs, args.view, progress))
     n, k = sum(r["n"] for r in runs), sum(r["k"] for r in runs)
-    low, high = wilson_interval(k, n)
+    low, high = Rate(k, n).wilson95()
     result = {"n": n, "k": k, "success_rate": k / n if n else 0.0, "wilson95": [low, high],
               "target": ">= 0.95", "runs": runs}
     path = write_result("pick_place", result, "gymnasium-robotics")

@@ -19,8 +19,8 @@ from typing import Any
 
 import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco loads)
 from bench.machine import write_result
+from toolkit.boxes import iou_xyxy
 from toolkit.matcher.dataset import EVAL_SEED_BASE
-from toolkit.matcher.evaluation import box_iou
 from toolkit.perception.proposals import propose
 from toolkit.sim.catalog import default_catalog
 from toolkit.sim.render import SceneRenderer
@@ -52,10 +52,10 @@ def main() -> None:
             cpu_ms.append((time.process_time() - t_cpu) * 1000)
             boxes = [p.box_xyxy for p in proposals]
             n_proposals += len(boxes)
-            n_true += sum(max((box_iou(b, g.box_xyxy) for g in frame.boxes), default=0.0) >= 0.5
+            n_true += sum(max((iou_xyxy(b, g.box_xyxy) for g in frame.boxes), default=0.0) >= 0.5
                           for b in boxes)
             for gt in frame.boxes:
-                hit = max((box_iou(b, gt.box_xyxy) for b in boxes), default=0.0) >= 0.5
+                hit = max((iou_xyxy(b, gt.box_xyxy) for b in boxes), default=0.0) >= 0.5
                 groups = ["all"] + (["all_visible30"] if gt.visible_fraction >= 0.3 else [])
                 if catalog[gt.catalog_id].graspable:
                     groups += [g.replace("all", "graspable") for g in groups]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolkit.evaluate.grounding import iou_xyxy, score_prediction
+from toolkit.boxes import iou_xyxy
+from toolkit.evaluate.grounding import score_prediction
 from toolkit.language.records import EntitySpan, Instruction
 from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.sim.cameras import Intrinsics

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from tests.matcher.conftest import render
+from toolkit.boxes import iou_xyxy
 from toolkit.errors import MatcherError, PerceptionError
 from toolkit.matcher.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_matcher, shipped_checkpoint_dir
-from toolkit.matcher.evaluation import box_iou
 from toolkit.matcher.matching import FewShotMatcher, MatchConfig
 from toolkit.matcher.memory import ObjectMemory
 from toolkit.perception.proposals import Proposal, propose
@@ -68,7 +68,7 @@ def test_an_obvious_match_is_found(matcher: FewShotMatcher, scene_with_both: Vie
                           intrinsics=frame.intrinsics)
     truth = next(b for b in frame.boxes if b.catalog_id == TARGET)
     assert result.found and result.box_xyxy is not None
-    assert box_iou(result.box_xyxy, truth.box_xyxy) >= 0.5
+    assert iou_xyxy(result.box_xyxy, truth.box_xyxy) >= 0.5
     assert result.margin > 0 and result.score == max(result.scores)
 
 
@@ -91,7 +91,7 @@ def test_several_named_objects_are_told_apart(catalog: Catalog, scene_with_both:
         for name, object_id in (("Quacky", TARGET), ("muggy", OTHER)):
             result = m.find(name, frame.rgb, frame.depth_m, proposals, intrinsics=frame.intrinsics)
             truth = next(b for b in frame.boxes if b.catalog_id == object_id)
-            assert result.found and box_iou(proposals[result.index or 0].box_xyxy, truth.box_xyxy) >= 0.5
+            assert result.found and iou_xyxy(proposals[result.index or 0].box_xyxy, truth.box_xyxy) >= 0.5
 
 
 def test_unknown_names_and_empty_crops_are_errors(matcher: FewShotMatcher,

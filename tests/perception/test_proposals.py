@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from tests.matcher.conftest import render
+from toolkit.boxes import iou_xyxy
 from toolkit.errors import PerceptionError
-from toolkit.matcher.evaluation import box_iou
 from toolkit.perception.proposals import ProposalConfig, fit_table_plane, propose, propose_boxes
 from toolkit.perception.proposals import _pixel_rays as pixel_rays
 from toolkit.sim.catalog import Catalog
@@ -24,7 +24,7 @@ def test_most_ground_truth_boxes_are_recovered(eval_scene: list[ViewFrame]) -> N
             if gt.visible_fraction < 0.3:
                 continue
             total += 1
-            hits += max((box_iou(b, gt.box_xyxy) for b in boxes), default=0.0) >= 0.5
+            hits += max((iou_xyxy(b, gt.box_xyxy) for b in boxes), default=0.0) >= 0.5
     assert total >= 20
     assert hits / total >= 0.9
 
@@ -43,7 +43,7 @@ def test_one_object_gives_one_proposal_and_no_robot(catalog: Catalog) -> None:
     for frame in frames:
         proposals = propose(frame.rgb, frame.depth_m, frame.intrinsics)
         assert len(proposals) == 1, f"{frame.view}: {[p.box_xyxy for p in proposals]}"
-        assert box_iou(proposals[0].box_xyxy, frame.boxes[0].box_xyxy) >= 0.7
+        assert iou_xyxy(proposals[0].box_xyxy, frame.boxes[0].box_xyxy) >= 0.7
         robot = frame.instance_mask == 255
         assert not (proposals[0].mask & robot).any()
 
@@ -55,7 +55,7 @@ def test_an_object_meeting_the_arm_in_the_image_is_kept(catalog: Catalog) -> Non
     bottle = next(b for b in frame.boxes if b.catalog_id == "spray_bottle")
     boxes = propose_boxes(frame.rgb, frame.depth_m, frame.intrinsics,
                           world_from_camera=frame.world_from_camera)
-    assert max(box_iou(b, bottle.box_xyxy) for b in boxes) >= 0.5
+    assert max(iou_xyxy(b, bottle.box_xyxy) for b in boxes) >= 0.5
 
 
 def test_the_table_plane_is_estimated_not_assumed(eval_scene: list[ViewFrame]) -> None:

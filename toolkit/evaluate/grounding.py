@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from toolkit.boxes import iou_xyxy
 from toolkit.language.records import Instruction
 from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.sim.render import ViewFrame, ViewTruth
@@ -31,15 +32,6 @@ class GroundingScore:
     class_ok: bool
     phrases_ok: bool
     boxes_ok: bool | None
-
-
-def iou_xyxy(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    """Plain intersection over union of two pixel xyxy boxes."""
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def target_roles(instruction: Instruction) -> dict[str, int | None]:

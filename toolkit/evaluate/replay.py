@@ -32,8 +32,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from toolkit.boxes import iou_xyxy
 from toolkit.errors import NametkError
-from toolkit.evaluate.grounding import IOU_THRESHOLD, iou_xyxy
+from toolkit.evaluate.grounding import IOU_THRESHOLD
 from toolkit.sim.render import ObjectBox, ViewTruth
 
 if TYPE_CHECKING:

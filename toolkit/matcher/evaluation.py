@@ -16,11 +16,11 @@ The sim boxes serve only to pick the shown object and to grade answers
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from toolkit.boxes import iou_xyxy
 from toolkit.errors import SceneError
 from toolkit.matcher.dataset import EVAL_SEED_BASE
 from toolkit.perception.crops import ObjectCrop, crop_object
@@ -45,12 +45,12 @@ class QueryView:
     def correct(self, index: int | None) -> bool:
         if index is None or self.target_box is None:
             return False
-        return box_iou(self.proposals[index].box_xyxy, self.target_box) >= MATCH_IOU
+        return iou_xyxy(self.proposals[index].box_xyxy, self.target_box) >= MATCH_IOU
 
     @property
     def target_proposed(self) -> bool:
         return self.target_box is not None and any(
-            box_iou(p.box_xyxy, self.target_box) >= MATCH_IOU for p in self.proposals)
+            iou_xyxy(p.box_xyxy, self.target_box) >= MATCH_IOU for p in self.proposals)
 
 
 @dataclass(frozen=True)
@@ -61,14 +61,6 @@ class Episode:
     memory_crops: tuple[ObjectCrop, ...]
     query: QueryView
     absent: QueryView
-
-
-def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def targets_with_siblings(catalog: Catalog) -> list[str]:
@@ -118,8 +110,8 @@ def _naming_crops(world: object) -> list[ObjectCrop]:
             proposals = _propose(frame)
             if gt is None or not proposals:
                 continue
-            best = max(proposals, key=lambda p: box_iou(p.box_xyxy, gt.box_xyxy))
-            if box_iou(best.box_xyxy, gt.box_xyxy) < MATCH_IOU:
+            best = max(proposals, key=lambda p: iou_xyxy(p.box_xyxy, gt.box_xyxy))
+            if iou_xyxy(best.box_xyxy, gt.box_xyxy) < MATCH_IOU:
                 continue
             crops.append(crop_object(frame.rgb, frame.depth_m, best.box_xyxy, intrinsics=frame.intrinsics,
                                      mask=best.mask))

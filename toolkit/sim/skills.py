@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from toolkit.boxes import iou_xyxy
 from toolkit.errors import RobotError
 from toolkit.perception.observation import Observation
 from toolkit.sim.cameras import backproject
@@ -175,17 +176,10 @@ def _box_label(seg: np.ndarray, labels_in_box: np.ndarray, box_xyxy: tuple[float
             continue
         rows, cols = np.nonzero(seg == value)
         bounds = (float(cols.min()), float(rows.min()), float(cols.max() + 1), float(rows.max() + 1))
-        key = (round(_iou(bounds, box_xyxy), 2), count)
+        key = (round(iou_xyxy(bounds, box_xyxy), 2), count)
         if key > best_key:
             best, best_key = int(value), key
     return best
-
-
-def _iou(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
-    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h
-    return w * h / union if union > 0 else 0.0
 
 
 def _fmt_box(box: tuple[float, float, float, float]) -> str:

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolkit.evaluate.grounding import IOU_THRESHOLD, iou_xyxy
+from toolkit.boxes import iou_xyxy
+from toolkit.evaluate.grounding import IOU_THRESHOLD
 from toolkit.sim.render import ViewTruth
 from toolkit.sim.world import ROBOT_LABEL
 
