@@ -32,6 +32,7 @@ from toolkit.recording import commands as logs_commands
 from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
 from toolkit.trials import commands as trial_commands
+from toolkit.view import commands as view_commands
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -85,6 +86,7 @@ _command(app, "evaluate", evaluate_commands.evaluate)
 _command(logs_app, "info", logs_commands.info)
 _command(logs_app, "verify", logs_commands.verify)
 _command(logs_app, "recover", logs_commands.recover)
+_command(app, "view", view_commands.view)
 
 
 @app.callback()
