@@ -3,6 +3,7 @@
 - entities.py: the entity paths and timelines of a trial's recording (one definition).
 - rerun_log.py: `read_header`, `log_trial`: one trial's MCAP (through `toolkit.recording.reader`)
   as Rerun archetypes on a recording stream.
+- text.py: the Markdown and log lines of a trial's instruction, predictions, outcome, events.
 - blueprint.py: `trial_blueprint`, `application_id`: the layout each recording opens with.
 - playback.py: `trial_sources` (a file or a run's index), `play` (one recording per trial, one
   trial at a time), `save_rrd`, `spawn_viewer`, the

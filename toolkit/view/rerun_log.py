@@ -35,7 +35,6 @@ Choices, and why:
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -43,7 +42,7 @@ import numpy as np
 
 from toolkit.errors import RecordingError
 from toolkit.recording import schema
-from toolkit.view import entities
+from toolkit.view import entities, text
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -212,7 +211,7 @@ class _TrialLogger:
         self.rec.log(
             entities.SUMMARY,
             rr.TextDocument(
-                _summary_markdown(self.header, self.trial.metadata), media_type=rr.MediaType.MARKDOWN
+                text.summary_markdown(self.header, self.trial.metadata), media_type=rr.MediaType.MARKDOWN
             ),
             static=True,
         )
@@ -231,15 +230,15 @@ class _TrialLogger:
                 (msg.log_time_ns, list(d["names"]), list(d["positions"]), list(d["velocities"]))
             )
         elif msg.topic == schema.INSTRUCTION_TOPIC:
-            self.text(msg.log_time_ns, entities.INSTRUCTION, _instruction_markdown(msg.data, self.header))
+            self.text(msg.log_time_ns, entities.INSTRUCTION, text.instruction_markdown(msg.data, self.header))
         elif msg.topic == schema.PREDICTION_TOPIC:
             self.prediction(msg)
         elif msg.topic == schema.SCORES_TOPIC:
             self.matcher(msg)
         elif msg.topic == schema.MEMORY_TOPIC:
-            self.event(msg.log_time_ns, "memory", _memory_line(msg.data))
+            self.event(msg.log_time_ns, "memory", text.memory_line(msg.data))
         elif msg.topic == schema.OUTCOME_TOPIC:
-            self.text(msg.log_time_ns, entities.OUTCOME, _outcome_markdown(msg.data))
+            self.text(msg.log_time_ns, entities.OUTCOME, text.outcome_markdown(msg.data))
         elif msg.topic == schema.GROUND_TRUTH_TOPIC:
             self.truth = msg.data  # logged at the views' first observations, in finish()
 
@@ -364,7 +363,7 @@ class _TrialLogger:
                     draw_order=10.0,
                 ),
             )
-        self.predictions.insert(0, _prediction_markdown(d, view))
+        self.predictions.insert(0, text.prediction_markdown(d, view))
         self.text(msg.log_time_ns, entities.IMDETR, "\n\n".join(self.predictions))
 
     def matcher(self, msg: TrialMessage) -> None:
@@ -378,7 +377,7 @@ class _TrialLogger:
             path = entities.matcher_plot(role)
             self.rec.log(path, rr.SeriesPoints(names=[f"proposal {i}" for i in range(len(scores))]))
             self.rec.log(path, rr.Scalars(scores))
-        self.event(msg.log_time_ns, "matcher", _matcher_line(d, role))
+        self.event(msg.log_time_ns, "matcher", text.matcher_line(d, role))
 
     def event(self, time_ns: int, source: str, line: str) -> None:
         import rerun as rr
@@ -505,102 +504,3 @@ def _png(rgb: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     assert ok, "OpenCV encodes any (H, W, 3) uint8 image as PNG"
     return buf.tobytes()
-
-
-# ---- text ----------------------------------------------------------------------------------------
-
-
-def _summary_markdown(header: TrialHeader, metadata: dict[str, str]) -> str:
-    rows = [f"| {k} | {v} |" for k, v in sorted(metadata.items()) if k not in ("scene_spec",)]
-    return "\n".join(
-        [
-            f"## {header.trial_id}: {header.outcome_label}",
-            "",
-            f"{header.kind} · {header.condition} · instruction {header.instruction_id} · "
-            f"view **{header.model_view}**",
-            "",
-            f"> {header.instruction}",
-            "",
-            "| metadata | value |",
-            "| --- | --- |",
-            *rows,
-        ]
-    )
-
-
-def _instruction_markdown(d: dict[str, Any], header: TrialHeader) -> str:
-    view = d.get("view", header.model_view)
-    return (
-        f"### Instruction\n\n> {d.get('text', '')}\n\n"
-        f"view **{view}** · {header.kind} · {header.condition} · trial {header.trial_id} · "
-        f"instruction {d.get('instruction_id', header.instruction_id)}"
-    )
-
-
-def _prediction_markdown(d: dict[str, Any], view: str) -> str:
-    probs = d.get("class_probs") or {}
-    cls = d.get("instruction_class", "?")
-    lines = [
-        f"### I-MDETR on {view} (attempt {d.get('attempt', 1)}): **{cls}**",
-        "",
-        " · ".join(f"{name} {float(p):.2f}" for name, p in sorted(probs.items(), key=lambda kv: -kv[1])),
-        "",
-        "| type | phrase | span | score | box xyxy | box score | proposal |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for p in d.get("phrases", []):
-        box = p.get("box_xyxy")
-        box_text = "none" if box is None else "(" + ", ".join(f"{v:.0f}" for v in box) + ")"
-        box_score = p.get("box_score")
-        cells = [
-            p.get("entity_type", ""),
-            p.get("text", ""),
-            f"[{p.get('start', '')}, {p.get('end', '')})",
-            f"{float(p.get('score', 0.0)):.2f}",
-            box_text,
-            "" if box_score is None else f"{float(box_score):.2f}",
-            p.get("proposal_index", ""),
-        ]
-        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
-    if d.get("truncated"):
-        lines.append("\n(the instruction was truncated to the text encoder's length)")
-    return "\n".join(lines)
-
-
-def _outcome_markdown(d: dict[str, Any]) -> str:
-    verdict = "SUCCESS" if d.get("success") else f"FAILED: {d.get('reason') or 'no reason'}"
-    facts = [
-        f"- {key}: {d[key]}"
-        for key in (
-            "predicted_class",
-            "executed",
-            "physical_success",
-            "naming_ok",
-            "class_ok",
-            "phrases_ok",
-            "boxes_ok",
-        )
-        if key in d
-    ]
-    details = d.get("details")
-    body = [f"### Outcome: {verdict}", "", *facts]
-    if details:
-        body += ["", "```json", json.dumps(details, indent=1, ensure_ascii=False), "```"]
-    return "\n".join(body)
-
-
-def _matcher_line(d: dict[str, Any], role: str) -> str:
-    found = d.get("found")
-    state = "found" if found else ("not found" if found is not None else "scored")
-    parts = [f"matcher {role} '{d.get('name', '')}' on {d.get('view', '?')}: {state}"]
-    if d.get("index") is not None:
-        parts.append(f"proposal #{d['index']}")
-    for key in ("score", "margin", "similarity"):
-        if d.get(key) is not None:
-            parts.append(f"{key} {float(d[key]):.2f}")
-    return ", ".join(parts)
-
-
-def _memory_line(d: dict[str, Any]) -> str:
-    rest = ", ".join(f"{k} {v}" for k, v in d.items() if k not in ("event", "box_xyxy"))
-    return f"memory {d.get('event', '?')}: {rest}"
