@@ -339,14 +339,7 @@ class _TrialLogger:
         if boxes:
             self.rec.log(
                 entities.predicted_boxes(view),
-                rr.Boxes2D(
-                    array=np.asarray(boxes, dtype=np.float32),
-                    array_format=rr.Box2DFormat.XYXY,
-                    labels=labels,
-                    colors=colours,
-                    show_labels=True,
-                    draw_order=30.0,
-                ),
+                _boxes(boxes, labels, colours, show_labels=True, draw_order=30.0),
             )
         else:
             self.rec.log(entities.predicted_boxes(view), rr.Clear(recursive=False))
@@ -354,11 +347,10 @@ class _TrialLogger:
         if proposals:
             self.rec.log(
                 entities.proposal_boxes(view),
-                rr.Boxes2D(
-                    array=np.asarray(proposals, dtype=np.float32),
-                    array_format=rr.Box2DFormat.XYXY,
-                    labels=[f"#{i}" for i in range(len(proposals))],
-                    colors=PROPOSAL_COLOUR,
+                _boxes(
+                    proposals,
+                    [f"#{i}" for i in range(len(proposals))],
+                    PROPOSAL_COLOUR,
                     show_labels=False,
                     draw_order=10.0,
                 ),
@@ -436,7 +428,6 @@ class _TrialLogger:
 
     def log_truth(self, truth: dict[str, Any]) -> None:
         """The intended objects' true boxes in every observed view, at the view's first observation."""
-        import rerun as rr
 
         from toolkit.model.predict_command import TYPE_COLOURS
 
@@ -460,15 +451,7 @@ class _TrialLogger:
                 self.at(self.first_seen_ns[view])
                 self.rec.log(
                     entities.truth_boxes(view),
-                    rr.Boxes2D(
-                        array=np.asarray(boxes, dtype=np.float32),
-                        array_format=rr.Box2DFormat.XYXY,
-                        labels=labels,
-                        colors=colours,
-                        radii=0.5,
-                        show_labels=True,
-                        draw_order=20.0,
-                    ),
+                    _boxes(boxes, labels, colours, show_labels=True, draw_order=20.0, radii=0.5),
                 )
 
 
@@ -504,3 +487,26 @@ def _png(rgb: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     assert ok, "OpenCV encodes any (H, W, 3) uint8 image as PNG"
     return buf.tobytes()
+
+
+def _boxes(
+    boxes: Any,
+    labels: list[str],
+    colours: Any,
+    *,
+    show_labels: bool,
+    draw_order: float,
+    radii: float | None = None,
+) -> rr.Boxes2D:
+    """Pixel xyxy boxes as Rerun's Boxes2D, labelled and coloured (one definition for all of a trial's)."""
+    import rerun as rr
+
+    return rr.Boxes2D(
+        array=np.asarray(boxes, dtype=np.float32),
+        array_format=rr.Box2DFormat.XYXY,
+        labels=labels,
+        colors=colours,
+        radii=radii,
+        show_labels=show_labels,
+        draw_order=draw_order,
+    )
