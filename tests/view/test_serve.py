@@ -37,6 +37,21 @@ def _listening(port: int) -> list[str]:
     return found
 
 
+def _real_rerun_dirs() -> list[Path]:
+    """Where Rerun keeps its config and analytics under the user's real home (not the test's HOME)."""
+    import pwd
+
+    home = Path(pwd.getpwuid(os.getuid()).pw_dir)
+    return [home / ".config" / "rerun", home / ".local" / "share" / "rerun", home / ".cache" / "rerun"]
+
+
+def _written_since(started: float, folders: list[Path]) -> list[Path]:
+    # Rerun writes its config only where analytics are on (not under CI=true): check the real home
+    # stayed untouched rather than that the temporary one was used.
+    return [f for folder in folders if folder.exists() for f in [folder, *folder.rglob("*")]
+            if f.stat().st_mtime >= started]
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -47,8 +62,9 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.parametrize("stop_with", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_serve_answers_on_loopback_and_leaves_nothing_running(
-    stop_with: signal.Signals, recorded_trial: Path, rerun_home: Path
+    stop_with: signal.Signals, recorded_trial: Path
 ) -> None:
+    started = time.time()
     port = serve.free_port()
     proc = subprocess.Popen(
         [*_nametk(), "view", str(recorded_trial), "--serve", "--port", str(port)],
@@ -80,7 +96,7 @@ def test_serve_answers_on_loopback_and_leaves_nothing_running(
         proc.wait()
     assert child is not None and not _alive(child), "the rerun child is gone"
     assert not _listening(port) and not _listening(grpc)
-    assert (rerun_home / "config" / "rerun").is_dir(), "Rerun's config went to the temporary home"
+    assert not _written_since(started, _real_rerun_dirs()), "Rerun wrote under the real home directory"
 
 
 def test_a_busy_port_is_refused_before_anything_starts() -> None:
