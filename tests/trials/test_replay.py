@@ -82,3 +82,36 @@ def test_a_truncated_recording_is_an_error_for_that_file_only(run_copy: Path) ->
 def test_evaluate_refuses_a_folder_that_is_not_a_run(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["evaluate", str(tmp_path)])
     assert result.exit_code == 1 and "is not a run folder" in result.output
+
+
+def test_a_sliver_of_a_proposal_does_not_stop_the_name_look_up(
+    named_right: tuple[Path, list[TrialResult]],
+) -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from toolkit.matcher.matching import FewShotMatcher
+    from toolkit.matcher.memory import ObjectMemory
+    from toolkit.perception.proposals import Proposal
+    from toolkit.recording.reader import open_trial
+    from toolkit.trials.run import _models
+    from toolkit.trials.system import System, perceive
+
+    run_dir, (_, manipulation) = named_right
+    log = open_trial(run_dir / manipulation.file)
+    seen = perceive(log.observations()[manipulation.view])
+    mask = np.zeros(seen.observation.depth_m.shape, bool)
+    mask[223:225, 281:341] = True  # 60 x 2 px: a proposal a crop cannot be made of (seen in a run)
+    sliver = Proposal((281.0, 223.0, 341.0, 225.0), mask, 0.1, int(mask.sum()))
+    seen = dataclasses.replace(seen, proposals=(*seen.proposals, sliver))
+    config = _config()
+    imdetr, embedder = _models(config.imdetr_dir, config.matcher_dir)
+    with ObjectMemory(run_dir / "memory" / "t0.sqlite") as memory:
+        plan = System(imdetr, FewShotMatcher(embedder, memory)).plan(
+            seen, log.json_messages("/trial/instruction")[0]["text"]
+        )
+    assert plan.problem == "" and plan.src is not None
+    assert len(seen.proposals) - 1 not in plan.src.candidates
+    recorded = log.json_messages("/trial/outcome")[0]["details"]["targets"]["src"]
+    assert plan.src.proposal_index == recorded["proposal_index"]

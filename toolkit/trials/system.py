@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from toolkit.errors import MatcherError
+from toolkit.errors import MatcherError, PerceptionError
+from toolkit.perception.crops import crop_object
 from toolkit.perception.labels import proposal_labels
 from toolkit.perception.observation import Observation
 from toolkit.perception.proposals import Proposal, propose
@@ -73,7 +74,8 @@ class Target:
 
     source: "imdetr" (the phrase's own box) or "matcher" (a name found among
     the proposals); proposal_index: into `Seen.proposals`, None when nothing
-    was chosen; match: the matcher's result for a name.
+    was chosen; match: the matcher's result for a name, whose scores are
+    those of `candidates` (the proposals that give a crop, in order).
     """
 
     role: str
@@ -82,6 +84,7 @@ class Target:
     proposal_index: int | None
     box_xyxy: Box | None
     match: MatchResult | None = None
+    candidates: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -146,18 +149,39 @@ class System:
                 role, phrase, "matcher", None, None
             ), f"no memory to look up the name {phrase.text!r}"
         obs = seen.observation
+        candidates = croppable(seen)
         try:
             match = self.matcher.find(
-                phrase.text, obs.rgb, obs.depth_m, list(seen.proposals), intrinsics=obs.intrinsics
+                phrase.text,
+                obs.rgb,
+                obs.depth_m,
+                [seen.proposals[i] for i in candidates],
+                intrinsics=obs.intrinsics,
             )
         except MatcherError as exc:
             return Target(role, phrase, "matcher", None, None), str(exc)
         if match.index is None:
-            return Target(role, phrase, "matcher", None, None, match), "no proposals to match"
+            return Target(role, phrase, "matcher", None, None, match, candidates), "no proposals to match"
         if self.match_rule == "threshold" and not match.found:
             return (
-                Target(role, phrase, "matcher", None, None, match),
+                Target(role, phrase, "matcher", None, None, match, candidates),
                 f"{phrase.text!r} not found (score {match.score:.2f} below the threshold)",
             )
-        box = seen.proposals[match.index].box_xyxy
-        return Target(role, phrase, "matcher", match.index, box, match), ""
+        index = candidates[match.index]
+        return Target(role, phrase, "matcher", index, seen.proposals[index].box_xyxy, match, candidates), ""
+
+
+def croppable(seen: Seen) -> tuple[int, ...]:
+    """The proposals the matcher can crop: a sliver a few pixels thick, or one without depth, has no
+    appearance to compare and would stop the whole look-up."""
+    obs = seen.observation
+    out = []
+    for i, proposal in enumerate(seen.proposals):
+        try:
+            crop_object(
+                obs.rgb, obs.depth_m, proposal.box_xyxy, intrinsics=obs.intrinsics, mask=proposal.mask
+            )
+        except PerceptionError:
+            continue
+        out.append(i)
+    return tuple(out)

@@ -367,7 +367,9 @@ class _TrialLogger:
         self.at(msg.log_time_ns)
         if scores:
             path = entities.matcher_plot(role)
-            self.rec.log(path, rr.SeriesPoints(names=[f"proposal {i}" for i in range(len(scores))]))
+            # Scores are per candidate: the proposals the matcher could crop (all of them, in older files).
+            candidates = d.get("candidates") or list(range(len(scores)))
+            self.rec.log(path, rr.SeriesPoints(names=[f"proposal {i}" for i in candidates]))
             self.rec.log(path, rr.Scalars(scores))
         self.event(msg.log_time_ns, "matcher", text.matcher_line(d, role))
 
