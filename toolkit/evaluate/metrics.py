@@ -16,7 +16,7 @@ from typing import Any
 
 import pandas as pd
 
-from toolkit.evaluate.statistics import Rate, compare_paired
+from toolkit.evaluate.statistics import PairedComparison, Rate, compare_paired
 
 SUBSETS = ("all", "unambiguous", "ambiguous", "multiple_candidates", "incorrect_reference")
 METRICS = {"ICR": "class_ok", "PR": "phrases_ok", "BR": "boxes_ok", "SR": "success"}
@@ -62,21 +62,31 @@ def compute_metrics(table: pd.DataFrame) -> dict[str, Any]:
         }
         failed = group[group["success"].eq(False)]
         out["failures"][key] = {str(k): int(v) for k, v in failed["reason"].value_counts().items()}
-    manipulation = usable[usable["kind"] == "manipulation"]
-    pairs = manipulation.pivot_table(index="pair_id", columns="condition", values="success", aggfunc="first")
-    if {"without_naming", "with_naming"} <= set(pairs.columns):
-        pairs = pairs.dropna()
-        ambiguity = manipulation.drop_duplicates("pair_id").set_index("pair_id")["ambiguity"]
-        for name in ("all", "unambiguous", "ambiguous"):
-            chosen = (
-                pairs
-                if name == "all"
-                else pairs[(ambiguity[pairs.index] != "unambiguous") == (name == "ambiguous")]
-            )
-            out["paired"][name] = compare_paired(
-                [bool(v) for v in chosen["without_naming"]], [bool(v) for v in chosen["with_naming"]]
-            ).to_dict()
+    out["paired"] = {name: c.to_dict() for name, c in paired_by_subset(usable).items()}
     return out
+
+
+def paired_by_subset(
+    table: pd.DataFrame, subsets: tuple[str, ...] = ("all", "unambiguous", "ambiguous")
+) -> dict[str, PairedComparison]:
+    """SR with vs without naming on the same manipulation instructions (by `pair_id`, both outcomes
+    known), per subset; empty when the table lacks a condition."""
+    manipulation = table[table["kind"] == "manipulation"]
+    pairs = manipulation.pivot_table(index="pair_id", columns="condition", values="success", aggfunc="first")
+    if not {"without_naming", "with_naming"} <= set(pairs.columns):
+        return {}
+    pairs = pairs.dropna()
+    ambiguous = (
+        manipulation.drop_duplicates("pair_id").set_index("pair_id")["ambiguity"][pairs.index]
+        != "unambiguous"
+    )
+    chosen = {"all": pairs, "unambiguous": pairs[~ambiguous], "ambiguous": pairs[ambiguous]}
+    return {
+        name: compare_paired(
+            [bool(v) for v in chosen[name]["without_naming"]], [bool(v) for v in chosen[name]["with_naming"]]
+        )
+        for name in subsets
+    }
 
 
 def summary_lines(metrics: dict[str, Any]) -> list[str]:

@@ -23,7 +23,6 @@ object's visible box).
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 from dataclasses import dataclass
@@ -75,21 +74,11 @@ class ReplayTask:
         return f"replay of scene {self.table_scene_id} ({self.condition}, {len(self.files)} trials)"
 
 
-@functools.lru_cache(maxsize=2)
-def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool) -> tuple[Any, Any]:
-    """The predictor and the matcher's embedder, loaded once per worker process."""
-    from toolkit.matcher.checkpoint import load_embedder
-    from toolkit.model.checkpoint import load_checkpoint
-
-    imdetr = load_checkpoint(Path(imdetr_dir))
-    imdetr.phrase_grammar = phrase_grammar
-    return imdetr, load_embedder(Path(matcher_dir))
-
-
 def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     """Replay a scene's trials in order (worker side): one row per trial, errors per file."""
     from toolkit.matcher.matching import FewShotMatcher
     from toolkit.matcher.memory import ObjectMemory
+    from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
     imdetr, embedder = _models(task.config.imdetr_dir, task.config.matcher_dir, task.config.phrase_grammar)
@@ -240,15 +229,12 @@ def _replay_manipulation(
     config: ReplayConfig,
 ) -> tuple[TrialOutcome, bool | None]:
     from toolkit.sim.pickplace import PickPlaceOutcome
-    from toolkit.trials.manipulation import acts, judge_manipulation
+    from toolkit.trials.manipulation import acts, judge_manipulation, naming_dependency
     from toolkit.trials.observe import target_payload
     from toolkit.trials.system import perceive
 
     instruction = spec.parsed
-    naming_ok = None
-    if spec.condition == "with_naming":
-        names = {s.object_index for s in instruction.spans if s.entity_type == "name"}
-        naming_ok = all(named.get(i, False) for i in names if i is not None)
+    naming_ok = naming_dependency(spec, named)
     view = instruction.view
     truth = truths[view]
     seen = perceive(trial.observations()[view])

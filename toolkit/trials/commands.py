@@ -40,7 +40,8 @@ def run(
 def summary_text(run_dir: Path) -> str:
     """Success rates by condition and kind (k/n, 95% Wilson interval), and with vs without naming on
     the same instructions (paired: McNemar's exact test and a bootstrap interval)."""
-    from toolkit.evaluate.statistics import Rate, compare_paired
+    from toolkit.evaluate.metrics import paired_by_subset
+    from toolkit.evaluate.statistics import Rate
     from toolkit.trials.index import read_index
 
     table = read_index(run_dir)
@@ -51,17 +52,10 @@ def summary_text(run_dir: Path) -> str:
         if kind == "manipulation":
             ambiguous = group[group["ambiguity"] != "unambiguous"]
             lines.append(f"  {'':<16} {'  ambiguous':<13} {Rate.of(ambiguous['success'])}")
-    manipulation = finished[finished["kind"] == "manipulation"]
-    pairs = manipulation.pivot_table(index="pair_id", columns="condition", values="success", aggfunc="first")
-    if {"without_naming", "with_naming"} <= set(pairs.columns):
-        pairs = pairs.dropna()
-        ambiguity = manipulation.drop_duplicates("pair_id").set_index("pair_id")["ambiguity"]
+    paired = paired_by_subset(finished, ("all", "ambiguous"))
+    if paired:
         lines.append("with vs without naming, the same instructions:")
-        for label, subset in (("all", pairs), ("ambiguous", pairs[ambiguity[pairs.index] != "unambiguous"])):
-            paired = compare_paired(
-                list(subset["without_naming"].astype(bool)), list(subset["with_naming"].astype(bool))
-            )
-            lines.append(f"  {label:<10} {paired}")
+        lines += [f"  {label:<10} {comparison}" for label, comparison in paired.items()]
     failed = finished[~finished["success"].astype(bool)]
     if len(failed):
         lines.append("failures by reason:")

@@ -98,6 +98,15 @@ def run_manipulation_trial(
     return judge_manipulation(instruction, plan, judged, truths[0], episode_outcome, naming_ok)
 
 
+def naming_dependency(spec: TrialSpec, named: dict[int, bool]) -> bool | None:
+    """With naming, whether the naming trials of every object the instruction names succeeded (the
+    paper's rule; a name whose naming never ran counts as failed); None without naming."""
+    if spec.condition != "with_naming":
+        return None
+    names = {s.object_index for s in spec.parsed.spans if s.entity_type == "name"}
+    return all(named.get(i, False) for i in names if i is not None)
+
+
 def acts(plan: Plan, instruction: Instruction) -> bool:
     """The robot moves: the plan is a complete pick-and-place (and the judge knows the pair to check)."""
     return (

@@ -246,12 +246,15 @@ def _scene_trials(
 
 
 @functools.lru_cache(maxsize=2)
-def _models(imdetr_dir: str, matcher_dir: str) -> tuple[IMDETR, Embedder]:
-    """The predictor and the matcher's embedder, loaded once per worker process."""
+def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool = True) -> tuple[IMDETR, Embedder]:
+    """The predictor and the matcher's embedder, loaded once per worker process (trials and replays
+    share this cache; the phrase grammar is part of the key, so no caller changes another's predictor)."""
     from toolkit.matcher.checkpoint import load_embedder
     from toolkit.model.checkpoint import load_checkpoint
 
-    return load_checkpoint(Path(imdetr_dir)), load_embedder(Path(matcher_dir))
+    imdetr = load_checkpoint(Path(imdetr_dir))
+    imdetr.phrase_grammar = phrase_grammar
+    return imdetr, load_embedder(Path(matcher_dir))
 
 
 def run_scene_task(task: SceneTask) -> list[TrialResult]:
@@ -297,7 +300,7 @@ def _run_trial(
     from toolkit.sim.pickplace import EpisodeConfig
     from toolkit.sim.scene import SceneSpec
     from toolkit.trials.clock import TrialClock
-    from toolkit.trials.manipulation import run_manipulation_trial
+    from toolkit.trials.manipulation import naming_dependency, run_manipulation_trial
     from toolkit.trials.naming import run_naming_trial
     from toolkit.trials.recorder import TrialRecorder
 
@@ -335,9 +338,7 @@ def _run_trial(
                     spec, scene, catalog, system, recorder, views=pipeline.naming.views
                 )
             else:
-                if spec.condition == "with_naming":
-                    names = {s.object_index for s in spec.parsed.spans if s.entity_type == "name"}
-                    naming_ok = all(named.get(i, False) for i in names if i is not None)
+                naming_ok = naming_dependency(spec, named)
                 episode = EpisodeConfig(pick_attempts=pipeline.manipulation.pick_attempts)
                 outcome = run_manipulation_trial(
                     spec, scene, catalog, system, recorder, naming_ok=naming_ok, episode=episode
