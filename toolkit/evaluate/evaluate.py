@@ -76,7 +76,7 @@ def evaluate_run(
                 rows.extend(found)
     table = pd.DataFrame(rows).sort_values("trial_id", kind="stable").reset_index(drop=True)
     metrics = compute_metrics(table)
-    metrics["scored"] = asdict(config)
+    metrics["scored"] = _scored_facts(config)
     metrics["run"] = _run_facts(Path(run_dir))
     metrics["wall_s"] = round(time.perf_counter() - t0, 2)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -85,6 +85,20 @@ def evaluate_run(
         json.dumps(metrics, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"
     )
     return table, metrics
+
+
+def _scored_facts(config: ReplayConfig) -> dict[str, Any]:
+    """What was scored: the replay's settings, the checkpoints' hashes, the code's commit."""
+    from toolkit.trials.run import checkpoint_sha256, git_commit
+
+    return {
+        **asdict(config),
+        "checkpoints": {
+            "imdetr": checkpoint_sha256(Path(config.imdetr_dir)),
+            "matcher": checkpoint_sha256(Path(config.matcher_dir)),
+        },
+        "git_commit": git_commit(),
+    }
 
 
 def _run_facts(run_dir: Path) -> dict[str, Any]:

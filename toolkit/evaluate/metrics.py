@@ -19,7 +19,11 @@ import pandas as pd
 from toolkit.evaluate.statistics import PairedComparison, Rate, compare_paired
 
 SUBSETS = ("all", "unambiguous", "ambiguous", "multiple_candidates", "incorrect_reference")
-METRICS = {"ICR": "class_ok", "PR": "phrases_ok", "BR": "boxes_ok", "SR": "success"}
+# naming_SR is the paper's naming column of Table I: per manipulation instruction, whether every name
+# it uses was named successfully beforehand (with naming only; n/a elsewhere).
+METRICS = {
+    "ICR": "class_ok", "PR": "phrases_ok", "BR": "boxes_ok", "SR": "success", "naming_SR": "naming_ok",
+}
 
 
 def subset(table: pd.DataFrame, name: str) -> pd.DataFrame:
@@ -30,8 +34,10 @@ def subset(table: pd.DataFrame, name: str) -> pd.DataFrame:
     return table[table["ambiguity"] == name]
 
 
-def _rate(values: pd.Series) -> Rate:
-    known = values.dropna()
+def _rate(table: pd.DataFrame, column: str) -> Rate:
+    if column not in table:  # e.g. a table of one condition has no naming_ok to count
+        return Rate(0, 0)
+    known = table[column].dropna()
     return Rate.of(bool(v) for v in known)
 
 
@@ -54,7 +60,7 @@ def compute_metrics(table: pd.DataFrame) -> dict[str, Any]:
         out["rates"][key] = {
             name: {
                 **{
-                    metric: _rate(subset(group, name)[column]).to_dict() for metric, column in METRICS.items()
+                    metric: _rate(subset(group, name), column).to_dict() for metric, column in METRICS.items()
                 },
                 "sr_unknown": int(subset(group, name)["success"].isna().sum()),
             }

@@ -37,6 +37,7 @@ from toolkit.evaluate.grounding import IOU_THRESHOLD
 from toolkit.sim.render import ObjectBox, ViewTruth
 
 if TYPE_CHECKING:
+    from toolkit.model.records import Prediction
     from toolkit.recording.reader import TrialLog
     from toolkit.trials.records import TrialOutcome, TrialSpec
     from toolkit.trials.system import Seen, System, Target
@@ -112,13 +113,15 @@ def _replay_file(
     spec = _spec_of(trial, path)
     truths = _truths(trial)
     if kind == "naming":
-        outcome = _replay_naming(trial, spec, system, truths, config)
+        outcome, boxes = _replay_naming(trial, spec, system, truths, config)
         shows = trial.metadata.get("shows_index") or spec.instruction.get("meta", {}).get("shows_index")
         if shows not in (None, ""):
             named[int(shows)] = outcome.success
         sr: bool | None = outcome.success
     else:
         outcome, sr = _replay_manipulation(trial, spec, system, truths, named, config)
+        targets = (outcome.details or {}).get("targets") or {}
+        boxes = {role: t["box_xyxy"] for role, t in targets.items() if t is not None}
     recorded = trial.json_messages("/trial/outcome")[0]
     return {
         "trial_id": spec.trial_id,
@@ -141,11 +144,25 @@ def _replay_file(
         "naming_ok": outcome.naming_ok,
         "recorded_success": bool(recorded["success"]),
         "recorded_reason": recorded["reason"],
+        "boxes": json.dumps(boxes),
+        "gt_boxes": json.dumps(_true_boxes(spec, truths)),
         "gt_source": GT_SOURCE,
         "status": "evaluated",
         "error": "",
         "file": str(path),
     }
+
+
+def _true_boxes(spec: TrialSpec, truths: dict[str, ViewTruth]) -> dict[str, list[float] | None]:
+    """The judge's box of each target role in the instruction's view (None: not seen there)."""
+    from toolkit.evaluate.grounding import target_roles
+
+    truth = truths.get(spec.instruction["view"])
+    out: dict[str, list[float] | None] = {}
+    for role, index in target_roles(spec.parsed).items():
+        seen = None if truth is None or index is None else truth.box_of(index)
+        out[role] = None if seen is None else [float(v) for v in seen.box_xyxy]
+    return out
 
 
 def _spec_of(trial: TrialLog, path: Path) -> TrialSpec:
@@ -205,7 +222,8 @@ def _null_recorder() -> Any:
 
 def _replay_naming(
     trial: TrialLog, spec: TrialSpec, system: System, truths: dict[str, ViewTruth], config: ReplayConfig
-) -> TrialOutcome:
+) -> tuple[TrialOutcome, dict[str, Any]]:
+    """The naming verdict, and the box the model chose in the instruction's own view."""
     from toolkit.trials.naming import name_and_judge, naming_views
     from toolkit.trials.system import perceive
 
@@ -217,7 +235,21 @@ def _replay_naming(
     for view in views:
         seen = perceive(observations[view])
         looked.append((seen, truths[view], system.read(seen, spec.instruction["text"])))
-    return name_and_judge(spec, system, _null_recorder(), looked)
+    outcome = name_and_judge(spec, system, _null_recorder(), looked)
+    if not looked:
+        return outcome, {}
+    seen, _, prediction = looked[0]
+    return outcome, _named_box(seen, prediction)
+
+
+def _named_box(seen: Seen, prediction: Prediction) -> dict[str, Any]:
+    phrases = [p for p in prediction.phrases if p.entity_type == "object_to_be_named"]
+    best = max(phrases, key=lambda p: p.score, default=None)
+    if best is None:
+        return {}
+    if best.proposal_index is not None:
+        return {"object_to_be_named": list(seen.proposals[best.proposal_index].box_xyxy)}
+    return {"object_to_be_named": None if best.box_xyxy is None else list(best.box_xyxy)}
 
 
 def _replay_manipulation(

@@ -96,17 +96,17 @@ def checkpoint_dirs(pipeline: Pipeline) -> dict[str, Path]:
 
 def provenance(pipeline: Pipeline, checkpoints: dict[str, Path]) -> dict[str, str]:
     """What a trial's metadata says about where it came from."""
-    hashes = {model: _sha256_of_folder(folder) for model, folder in checkpoints.items()}
+    hashes = {model: checkpoint_sha256(folder) for model, folder in checkpoints.items()}
     return {
         "toolkit_version": __version__,
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(),
         "checkpoints": json.dumps(hashes, sort_keys=True),
         "checkpoint_dirs": json.dumps({k: str(v) for k, v in checkpoints.items()}, sort_keys=True),
         "seeds": json.dumps({"run": pipeline.run.seed, "eval_set": pipeline.eval_set.seed}),
     }
 
 
-def _sha256_of_folder(folder: Path) -> str:
+def checkpoint_sha256(folder: Path) -> str:
     digest = hashlib.sha256()
     for path in sorted(p for p in folder.iterdir() if p.suffix in (".json", ".safetensors")):
         digest.update(path.name.encode())
@@ -114,7 +114,7 @@ def _sha256_of_folder(folder: Path) -> str:
     return digest.hexdigest()
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     try:
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"],
