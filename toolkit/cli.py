@@ -29,6 +29,7 @@ from toolkit.matcher import commands as matcher_commands
 from toolkit.model import commands as model_commands
 from toolkit.model import predict_command
 from toolkit.recording import commands as logs_commands
+from toolkit.ros2 import commands as ros2_commands
 from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
 from toolkit.trials import commands as trial_commands
@@ -69,7 +70,9 @@ train_app = typer.Typer(help="Train the models (I-MDETR, the few-shot matcher)."
 app.add_typer(sim_app, name="sim")
 app.add_typer(data_app, name="data")
 app.add_typer(train_app, name="train")
-logs_app = typer.Typer(help="Trial recordings (MCAP): info, verify, recover.", no_args_is_help=True)
+logs_app = typer.Typer(
+    help="Trial recordings (MCAP): info, verify, recover, import-ros2.", no_args_is_help=True
+)
 app.add_typer(logs_app, name="logs")
 
 _command(sim_app, "scene", sim_commands.scene)
@@ -86,6 +89,7 @@ _command(app, "evaluate", evaluate_commands.evaluate)
 _command(logs_app, "info", logs_commands.info)
 _command(logs_app, "verify", logs_commands.verify)
 _command(logs_app, "recover", logs_commands.recover)
+_command(logs_app, "import-ros2", ros2_commands.import_ros2)
 _command(app, "view", view_commands.view)
 
 

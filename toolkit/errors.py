@@ -64,3 +64,8 @@ class RecordingError(NametkError):
 
 class TrialError(NametkError):
     """A trial or a run cannot be set up (bad pipeline, missing checkpoint, unknown eval set)."""
+
+
+class BagError(NametkError):
+    """A ROS 2 bag cannot be read, or cannot be imported as its mapping file says (a missing topic, no
+    camera info, an unknown image encoding, depth that cannot be registered to the colour camera)."""

@@ -55,14 +55,18 @@ trial's:
   (radians / metres and their rates): fully specified here.
 - `/trial/outcome` `success` (bool), `reason` (str); `executed` (bool)
   says whether the robot moved. Exactly one, the last message of a trial.
-- `/ground_truth` `scene_id`: the simulator's truth, for the judge only.
+  `success` is null in a trial nobody has judged (one imported from a real
+  robot's ROS 2 bag: no physics judged it; its verdict comes from people).
+- `/ground_truth` `scene_id`: the simulator's truth, for the judge only;
+  imported trials (metadata `origin` = `ros2_bag`) have none.
 
 Other JSON topics may be added by a trial; they get a permissive object
 schema. Metadata record `trial` (str -> str): `schema_version`, `trial_id`,
 `run_id`, `kind` (naming | manipulation), `condition` (without_naming |
 with_naming), `instruction_id`, `toolkit_version`, `git_commit`; optional
 JSON-valued `scene_spec`, `checkpoints` (name -> sha256), `seeds`, and any
-other string the caller passes (`recovered` = "true" in a salvaged file).
+other string the caller passes (`recovered` = "true" in a salvaged file;
+`origin` = "ros2_bag" with `bag_path`, `bag_sha256` in an imported one).
 Attachments are named files such as `pipeline.toml`.
 """
 
@@ -111,6 +115,8 @@ MEMORY_TOPIC = "/memory/events"
 JOINT_STATES_TOPIC = "/robot/joint_states"
 OUTCOME_TOPIC = "/trial/outcome"
 GROUND_TRUTH_TOPIC = "/ground_truth"
+# Metadata `origin` of trials imported from ROS 2 bags (toolkit.ros2): no simulator, no truth.
+IMPORTED_ORIGIN = "ros2_bag"
 
 # Foxglove protobuf schema names.
 RAW_IMAGE = "foxglove.RawImage"
@@ -223,8 +229,9 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
     ),
     OUTCOME_TOPIC: _object_schema(
         "nametk.TrialOutcome",
-        "How the trial ended; `executed` (bool, optional) says whether the robot moved.",
-        {"success": {"type": "boolean"}, "reason": {"type": "string"}},
+        "How the trial ended; `executed` (bool, optional) says whether the robot moved; `success` is null "
+        "when nobody has judged the trial (imported from a ROS 2 bag).",
+        {"success": {"type": ["boolean", "null"]}, "reason": {"type": "string"}},
     ),
     GROUND_TRUTH_TOPIC: _object_schema(
         "nametk.GroundTruth", "The simulator's truth for the judge.", {"scene_id": {"type": "string"}}

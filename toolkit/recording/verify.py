@@ -14,7 +14,10 @@ A trial file passes when:
 - there is exactly one `/trial/outcome`, and no message is later than it;
 - `/trial/instruction`, `/ground_truth` and at least one `/imdetr/prediction`
   are there; a manipulation trial whose outcome says `executed: true` also
-  has `/robot/joint_states` and an `/execution/{v}/image` topic.
+  has `/robot/joint_states` and an `/execution/{v}/image` topic. A trial
+  imported from a ROS 2 bag (metadata `origin` = `ros2_bag`) has no
+  simulator truth and no prediction (the system did not run here), names its
+  bag (`bag_path`, `bag_sha256`) and holds at least one observation.
 
 A run directory passes when every `trials/*.mcap` does and, if it has a
 `trials.parquet` index, every row whose `status` is "finished" names (column
@@ -220,6 +223,8 @@ def _trial_problems(metadata: dict[str, str], scan: _Scan, topics: set[str]) -> 
         problems.append(f"{len(scan.outcomes)} messages on {schema.OUTCOME_TOPIC}, expected exactly one")
     if scan.outcomes and max(t for t, _ in scan.outcomes) < scan.latest_other_ns:
         problems.append(f"{schema.OUTCOME_TOPIC} is not the last message: something was written after it")
+    if metadata.get("origin") == schema.IMPORTED_ORIGIN:
+        return problems + _imported_problems(metadata, topics)
     for topic in (schema.INSTRUCTION_TOPIC, schema.GROUND_TRUTH_TOPIC, schema.PREDICTION_TOPIC):
         if topic not in topics:
             problems.append(f"no {topic}")
@@ -229,6 +234,20 @@ def _trial_problems(metadata: dict[str, str], scan: _Scan, topics: set[str]) -> 
             problems.append(f"executed manipulation trial without {schema.JOINT_STATES_TOPIC}")
         if not any(schema.execution_view(t) for t in topics):
             problems.append("executed manipulation trial without /execution/{view}/image")
+    return problems
+
+
+_BAG_KEYS = ("bag_path", "bag_sha256")
+
+
+def _imported_problems(metadata: dict[str, str], topics: set[str]) -> list[str]:
+    problems = [f"imported trial without metadata {k}" for k in _BAG_KEYS if not metadata.get(k)]
+    if schema.INSTRUCTION_TOPIC not in topics:
+        problems.append(f"no {schema.INSTRUCTION_TOPIC}")
+    if not any((schema.camera_topic_parts(t) or ("", ""))[1] == "rgb" for t in topics):
+        problems.append("imported trial without an observation (/camera/{view}/rgb)")
+    if schema.GROUND_TRUTH_TOPIC in topics:
+        problems.append(f"imported trial with {schema.GROUND_TRUTH_TOPIC}: a real robot has no sim truth")
     return problems
 
 

@@ -88,7 +88,9 @@ class TrialResult:
     naming_ok: the naming trials it depends on succeeded (None without naming);
     pair_id: the same instruction in the other condition has the same pair_id
     ("" for naming trials); ambiguity: the label of the instruction as written
-    without names (so both conditions are split the same way).
+    without names (so both conditions are split the same way). success,
+    class_ok and phrases_ok are None for a trial nobody has judged (one
+    imported from a real robot's ROS 2 bag, `toolkit.ros2`).
     """
 
     trial_id: str
@@ -104,13 +106,13 @@ class TrialResult:
     instruction_class: str
     predicted_class: str
     ambiguity: str
-    success: bool
+    success: bool | None
     reason: str
     executed: bool
     physical_success: bool | None
     naming_ok: bool | None
-    class_ok: bool
-    phrases_ok: bool
+    class_ok: bool | None
+    phrases_ok: bool | None
     boxes_ok: bool | None
     file: str
     bytes: int

@@ -285,7 +285,7 @@ def run_scene_task(task: SceneTask) -> list[TrialResult]:
                 result = _run_trial(spec, task, system, catalog, named)
                 write_json_atomic(result_file(run_dir, spec.trial_id), result.to_dict())
             if spec.kind == "naming" and spec.shows_index is not None:
-                named[spec.shows_index] = result.success
+                named[spec.shows_index] = bool(result.success)
             results.append(result)
         return results
     finally:
@@ -481,7 +481,7 @@ def _progress(enabled: bool, run_dir: Path, planned: list[TrialSpec]) -> Iterato
                 if spec.trial_id not in seen:
                     result = _read_quietly(run_dir, spec.trial_id)
                     if result is not None:
-                        seen[spec.trial_id] = result.success
+                        seen[spec.trial_id] = bool(result.success)
             wins = sum(seen.values())
             bar.update(task, completed=len(seen), description=f"trials ({wins} succeeded)")
             if stop.wait(0.5):
