@@ -11,8 +11,10 @@ and carries the original traceback as text.
 survive fork), one MuJoCo per process, with `LP_NUM_THREADS=1` and
 `OMP_NUM_THREADS=1` so that Mesa's llvmpipe and OpenMP do not oversubscribe
 the cores. It keeps at most `max_in_flight` tasks submitted, so `tasks` may be
-a lazy, unbounded iterable and memory stays bounded. A Ray backend would
-implement the same `Executor` protocol.
+a lazy, unbounded iterable and memory stays bounded. `toolkit.ray_executor`
+implements the same protocol over Ray actors (a local Ray, or a cluster);
+`make_executor` picks one from a `Backend`, and imports Ray only when it is
+chosen.
 """
 
 from __future__ import annotations
@@ -24,16 +26,34 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Protocol, TypeVar
 
-from toolkit.errors import NametkError
+from toolkit.errors import ConfigError, NametkError
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+BACKENDS = ("process", "ray")
 _NAME_LIMIT = 200
+
+
+@dataclass(frozen=True)
+class Backend:
+    """Which executor runs the tasks: `process` (a local pool) or `ray`, which joins the cluster at
+    `ray_address` (host:port of its head, or "auto") or, without one, starts a local Ray.
+    The `[run]` keys `executor` and `ray_address` of pipeline and datagen files."""
+
+    executor: str = "process"
+    ray_address: str = ""
+
+    def __post_init__(self) -> None:
+        if self.executor not in BACKENDS:
+            raise ConfigError(f"executor must be one of {', '.join(BACKENDS)}, got {self.executor!r}")
+        if self.ray_address and self.executor != "ray":
+            raise ConfigError(f"a Ray address ({self.ray_address}) needs executor ray, not {self.executor}")
 
 
 class TaskError(NametkError):
@@ -195,8 +215,15 @@ def _result(future: cf.Future[R], name: str) -> R:
         raise ExecutorError(f"a worker process died while running task {name}: {exc}") from exc
 
 
-def make_executor(workers: int | None) -> SerialExecutor | ProcessExecutor:
-    """SerialExecutor for `workers == 1` (no spawn cost), else a ProcessExecutor."""
+def make_executor(workers: int | None, backend: Backend | None = None) -> Executor:
+    """The executor `backend` names (default: the process pool) with `workers` workers (None: one per
+    core, or per CPU of the Ray cluster). The pool with one worker is a SerialExecutor (no spawn
+    cost); Ray keeps its actors even then, so that one Ray worker is what a cluster node runs."""
     if workers is not None and workers < 1:
         raise ExecutorError(f"workers must be at least 1, got {workers}")
+    backend = backend or Backend()
+    if backend.executor == "ray":
+        from toolkit.ray_executor import RayExecutor
+
+        return RayExecutor(workers, address=backend.ray_address)
     return SerialExecutor() if workers == 1 else ProcessExecutor(workers)
