@@ -42,10 +42,12 @@ def register_depth(
             corners.append((moved[0] / moved[2] * c.fx + c.cx, moved[1] / moved[2] * c.fy + c.cy, moved[2]))
     (u0, v0, z0), (u1, v1, _) = corners
     keep = (z0 > 0) & np.isfinite(u0) & np.isfinite(u1)
-    left = np.floor(np.minimum(u0, u1)[keep] + 0.5).astype(np.int64)
-    right = np.maximum(np.floor(np.maximum(u0, u1)[keep] + 0.5).astype(np.int64), left + 1)
-    top = np.floor(np.minimum(v0, v1)[keep] + 0.5).astype(np.int64)
-    bottom = np.maximum(np.floor(np.maximum(v0, v1)[keep] + 0.5).astype(np.int64), top + 1)
+    # The colour pixels whose centres (k + 0.5) lie in the footprint [a, b): k from ceil(a - 0.5) up to
+    # ceil(b - 0.5); at least the one pixel under the footprint.
+    left = np.ceil(np.minimum(u0, u1)[keep] - 0.5).astype(np.int64)
+    right = np.maximum(np.ceil(np.maximum(u0, u1)[keep] - 0.5).astype(np.int64), left + 1)
+    top = np.ceil(np.minimum(v0, v1)[keep] - 0.5).astype(np.int64)
+    bottom = np.maximum(np.ceil(np.maximum(v0, v1)[keep] - 0.5).astype(np.int64), top + 1)
     zc = z0[keep]
     out = np.full(c.width * c.height, np.inf)
     span_u = int((right - left).max(initial=1))
