@@ -29,6 +29,7 @@ from toolkit.matcher import commands as matcher_commands
 from toolkit.model import commands as model_commands
 from toolkit.model import predict_command
 from toolkit.recording import commands as logs_commands
+from toolkit.report import commands as report_commands
 from toolkit.ros2 import commands as ros2_commands
 from toolkit.sim import commands as sim_commands
 from toolkit.sim import pickplace_command
@@ -91,6 +92,15 @@ _command(logs_app, "verify", logs_commands.verify)
 _command(logs_app, "recover", logs_commands.recover)
 _command(logs_app, "import-ros2", ros2_commands.import_ros2)
 _command(app, "view", view_commands.view)
+report_app = typer.Typer(
+    cls=report_commands.DefaultsToBuild,
+    help="Reports of an evaluation (nametk report EVAL_DIR), baselines and regression checks.",
+    no_args_is_help=True,
+)
+app.add_typer(report_app, name="report")
+_command(report_app, "build", report_commands.build)
+_command(report_app, "compare", report_commands.compare)
+_command(report_app, "baseline", report_commands.baseline)
 
 
 @app.callback()

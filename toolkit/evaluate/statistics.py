@@ -31,11 +31,15 @@ class Rate:
 
     def wilson95(self) -> tuple[float, float]:
         """The 95% Wilson score interval (well behaved at 0/n and n/n)."""
+        return self.wilson(Z_95)
+
+    def wilson(self, z: float) -> tuple[float, float]:
+        """The Wilson score interval for the normal quantile `z` (1.96: two-sided 95%)."""
         if self.n == 0:
             return (float("nan"), float("nan"))
-        p, n, z2 = self.value, self.n, Z_95**2
+        p, n, z2 = self.value, self.n, z**2
         centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-        half = Z_95 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+        half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
         return (max(0.0, centre - half), min(1.0, centre + half))
 
     def to_dict(self) -> dict[str, float | int | list[float]]:
