@@ -15,7 +15,9 @@ SR of a replayed manipulation:
   unless `resim` re-executes the trial in MuJoCo from its recorded scene spec
   (the one place the evaluator uses the simulator).
 
-The judge's truth comes from the trial's `/ground_truth` topic (the
+A trial without `/ground_truth` (imported from a real robot's ROS 2 bag) is
+not scorable: its row has every metric and SR unknown (None), `gt_source`
+"none". The judge's truth comes from the trial's `/ground_truth` topic (the
 simulator's boxes; `gt_source = "sim"` per trial), so boxes, not masks,
 decide which object a new target covers (the paper's IoU > 0.5 against the
 object's visible box).
@@ -110,6 +112,8 @@ def _replay_file(
     from toolkit.recording.reader import open_trial
 
     trial = open_trial(path)
+    if "/ground_truth" not in trial.topic_counts():
+        return _unscorable_row(trial, kind, path)
     spec = _spec_of(trial, path)
     truths = _truths(trial)
     if kind == "naming":
@@ -147,6 +151,32 @@ def _replay_file(
         "boxes": json.dumps(boxes),
         "gt_boxes": json.dumps(_true_boxes(spec, truths)),
         "gt_source": GT_SOURCE,
+        "status": "evaluated",
+        "error": "",
+        "file": str(path),
+    }
+
+
+def _unscorable_row(trial: TrialLog, kind: str, path: Path) -> dict[str, Any]:
+    """A trial without ground truth (imported from a real robot's bag, not annotated): nothing to score
+    it against, so every metric and SR are unknown (None), never guessed. The models are not run."""
+    meta = trial.metadata
+    recorded = trial.json_messages("/trial/outcome")
+    outcome = recorded[0] if recorded else {}
+    return {
+        **{k: meta.get(k, "") for k in ("trial_id", "condition", "instruction_id", "pair_id", "scene_id")},
+        **{k: meta.get(k, "") for k in ("table_scene_id", "view", "text")},
+        "kind": kind,
+        "instruction_class": "",
+        "predicted_class": "",
+        "ambiguity": "",
+        **dict.fromkeys(("class_ok", "phrases_ok", "boxes_ok", "success", "naming_ok")),
+        "reason": "no ground truth",
+        "recorded_success": outcome.get("success"),
+        "recorded_reason": outcome.get("reason", ""),
+        "boxes": "{}",
+        "gt_boxes": "{}",
+        "gt_source": meta.get("gt_source", "none"),
         "status": "evaluated",
         "error": "",
         "file": str(path),
