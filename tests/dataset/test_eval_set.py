@@ -7,10 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from toolkit.dataset.eval_set import EvalSetConfig, make_eval_set, plan_slots
+from toolkit.dataset.eval_set import EvalSetConfig, make_eval_set, plan_slots, plan_stress, wide_destination
 from toolkit.dataset.reader import Dataset, open_dataset
 from toolkit.errors import ConfigError
 from toolkit.executor import SerialExecutor
+from toolkit.sim.catalog import default_catalog
+from toolkit.sim.support import default_supports
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +92,48 @@ def test_with_naming_names_every_target_in_its_own_naming_scene(eval_set: Datase
             assert ins.text == original.text
     targets = {(i.scene_id, k) for i in plain.values() for k in (i.src_index, i.dst_index) if k is not None}
     assert set(given) == targets
+
+
+def test_the_stress_share_is_planned_exactly() -> None:
+    config = EvalSetConfig(seed=0)
+    slots = plan_slots(config)
+    stress = plan_stress(config, slots)
+    flat = [
+        (label, flag)
+        for scene, flags in zip(slots, stress, strict=True)
+        for label, flag in zip(scene, flags, strict=True)
+    ]
+    assert sum(flag for _, flag in flat) == round(0.05 * 291) == 15
+    assert not any(flag for label, flag in flat if label == "not_supported")
+    assert plan_slots(EvalSetConfig(seed=0, stress_share=0.5)) == slots  # its own seed stream
+
+
+def test_destinations_fit_their_sources_outside_the_stress_share(eval_set: Dataset) -> None:
+    supports = default_supports()
+    plain = [i for i in eval_set.iter_instructions(condition="without_naming") if i.src_index is not None]
+    awkward = [i for i in plain if i.placement == "awkward"]
+    assert len(awkward) == round(0.05 * 29)
+    for ins in plain:
+        ids = eval_set.scene_row(ins.scene_id)["catalog_ids"]
+        assert ins.dst_index is not None
+        fits = supports.placement(ids[ins.src_index], ids[ins.dst_index])
+        assert ins.placement == (fits or "awkward")
+    renamed = {
+        i.meta["instruction_id"].replace("-w", "-p"): i.placement
+        for i in eval_set.iter_instructions(condition="with_naming")
+        if i.instruction_class == "pick-and-place"
+    }
+    assert renamed == {i.meta["instruction_id"]: i.placement for i in plain}
+    by_placement = eval_set.manifest.counts["by_condition"]["without_naming"]["by_placement"]
+    assert by_placement.get("awkward") == len(awkward) and sum(by_placement.values()) == len(plain)
+
+
+def test_every_table_scene_holds_a_wide_destination(eval_set: Dataset) -> None:
+    catalog = default_catalog()
+    for order, scene_id in enumerate(("e0000", "e0001")):
+        wide = wide_destination(catalog, 5, order)
+        assert wide in eval_set.scene_row(scene_id)["catalog_ids"]
+        assert not catalog[wide].graspable
 
 
 def test_eval_set_options_are_checked(tmp_path: Path) -> None:

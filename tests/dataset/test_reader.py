@@ -64,10 +64,10 @@ def test_grounding_samples_carry_the_paired_views_boxes(reference_dataset: Path)
         gt = sorted(b.box_xyxy for b in frame.boxes)
         assert sorted(map(tuple, sample.proposals_xyxy.tolist())) == gt
         for phrase, span in zip(sample.phrases, ins.spans, strict=True):
-            if span.entity_type in ("src", "dst", "object_to_be_named"):
-                box = frame.box_of(span.object_index)  # type: ignore[arg-type]
+            if span.entity_type in ("src", "dst", "object_to_be_named") and span.object_index is not None:
+                box = frame.box_of(span.object_index)
                 assert box is not None and phrase.box_xyxy == box.box_xyxy
-            else:
+            else:  # a name, or a phrase about an object that is not there (a negative)
                 assert phrase.box_xyxy is None
 
 

@@ -174,3 +174,37 @@ def test_empty_scene_is_a_clear_error(make_scene, mixed_scene: SceneContext, cat
 def test_bad_config_is_rejected(bad: dict) -> None:
     with pytest.raises(ConfigError):
         GeneratorConfig(**bad)
+
+
+def test_destinations_are_where_the_source_can_rest(mixed_scene: SceneContext, catalog, names) -> None:
+    generator = _generator(catalog, names, stress_share=0.0)
+    supports = generator.supports
+    for k in range(80):
+        made = generator.pick_and_place(mixed_scene, np.random.default_rng(k))
+        assert made.src_index is not None and made.dst_index is not None
+        src_id = mixed_scene.object(made.src_index).catalog_id
+        dst_id = mixed_scene.object(made.dst_index).catalog_id
+        # The bowl is the only place in this scene that anything fits.
+        assert dst_id == "white_bowl" and made.placement == supports.placement(src_id, dst_id) == "in"
+
+
+def test_the_stress_share_draws_awkward_destinations(mixed_scene: SceneContext, catalog, names) -> None:
+    forced = _generator(catalog, names).pick_and_place(mixed_scene, np.random.default_rng(0), stress=True)
+    assert forced.placement == "awkward"
+    assert mixed_scene.object(forced.dst_index or 0).catalog_id != "white_bowl"
+    drawn = [
+        _generator(catalog, names, stress_share=0.3).pick_and_place(mixed_scene, np.random.default_rng(k))
+        for k in range(200)
+    ]
+    share = sum(i.placement == "awkward" for i in drawn) / len(drawn)
+    assert 0.2 < share < 0.4
+    assert Instruction.from_dict(forced.to_dict()).placement == "awkward"
+
+
+def test_a_view_without_a_fitting_destination(make_scene, catalog, names) -> None:  # type: ignore[no-untyped-def]
+    scene = make_scene(("apple", (0.0, 0.1, 0.0)), ("cola_can", (0.0, -0.1, 0.0)))
+    generator = _generator(catalog, names, stress_share=0.0)
+    with pytest.raises(LanguageError, match="no visible pair with a fitting destination"):
+        generator.pick_and_place(scene, np.random.default_rng(0), stress=False)
+    # Not forced: what the view allows, marked as such.
+    assert generator.pick_and_place(scene, np.random.default_rng(0)).placement == "awkward"

@@ -29,9 +29,27 @@ def test_catalog_has_groups_of_similar_objects() -> None:
 def test_every_object_states_affordances() -> None:
     catalog = default_catalog()
     assert sum(o.graspable for o in catalog) >= 40
-    receivers = {o.receptacle for o in catalog if o.receptacle}
-    assert receivers == {"on", "in"}
     assert all(not o.graspable for o in catalog if o.category in ("tray", "basket", "bowl"))
+
+
+def test_receptacle_is_derived_not_typed() -> None:
+    text = """
+[colors]
+red = [1, 0, 0]
+
+[[object]]
+id = "x"
+kind = "x"
+category = "box"
+colors = ["red"]
+material = "paper"
+size = "small"
+shape = { template = "box", size = [0.1, 0.1, 0.1], body = "red" }
+graspable = true
+receptacle = "on"
+"""
+    with pytest.raises(CatalogError, match="derived from the shape"):
+        parse_catalog(text)
 
 
 @pytest.mark.parametrize("obj", list(default_catalog()), ids=lambda o: o.id)

@@ -24,6 +24,14 @@ Two conditions, both in `instructions.parquet` (`condition` column):
   visible; a trial runner memorises the object from every view of the
   naming scene, applying the same instruction to each (the paper saves 4).
 All phrasing comes from the templates held out of training (split "eval").
+
+Destinations are where the source can rest (`toolkit.sim.support`), as the
+paper's volunteers chose them, except an exactly planned stress share
+(`stress_share`, 5%) of pick-and-place slots whose destination the source
+does not fit (`placement = "awkward"`), reported apart. So that every scene
+offers such a place, each table scene holds at least one carrier or
+container (a destination most graspable objects fit: trays, the plate,
+books, bowls, open boxes, the basket), drawn by the seed.
 """
 
 from __future__ import annotations
@@ -45,6 +53,7 @@ from toolkit.dataset.shards import SceneResult, plan_shards, run_shards
 from toolkit.dataset.tables import instruction_row, scene_row
 from toolkit.errors import ConfigError, DatasetError, LanguageError
 from toolkit.executor import Executor, SerialExecutor
+from toolkit.language.generator import STRESS_SHARE
 from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.sim.scene import EVAL_OBJECT_RANGE
 
@@ -62,7 +71,10 @@ PAPER_MULTIPLE_SHARE = 31 / (31 + 24)
 NOT_SUPPORTED_SHARE = 0.03
 SLOT_LABELS = ("unambiguous", "multiple_candidates", "incorrect_reference", "not_supported")
 _NAMING_SEED_STREAM = 7
+_DESTINATION_SEED_STREAM = 11
 _ATTEMPTS = 6
+# A scene's guaranteed destination: an object at least this share of the graspable objects fit.
+WIDE_DESTINATION_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -76,6 +88,7 @@ class EvalSetConfig:
     ambiguous_share: float = PAPER_AMBIGUOUS_SHARE
     multiple_share: float = PAPER_MULTIPLE_SHARE
     not_supported_share: float = NOT_SUPPORTED_SHARE
+    stress_share: float = STRESS_SHARE
     min_visible_fraction: float = 0.3
     scenes_per_shard: int = 10
     generator: GeneratorOptions = (("split", "eval"),)
@@ -86,7 +99,13 @@ class EvalSetConfig:
                 raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.views > len(VIEW_NAMES):
             raise ConfigError(f"views must be at most {len(VIEW_NAMES)}, got {self.views}")
-        for name in ("ambiguous_share", "multiple_share", "not_supported_share", "min_visible_fraction"):
+        for name in (
+            "ambiguous_share",
+            "multiple_share",
+            "not_supported_share",
+            "stress_share",
+            "min_visible_fraction",
+        ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.ambiguous_share + self.not_supported_share > 1.0:
@@ -118,6 +137,18 @@ def plan_slots(config: EvalSetConfig) -> list[tuple[str, ...]]:
     return [tuple(shuffled[s * config.per_scene : (s + 1) * config.per_scene]) for s in range(config.scenes)]
 
 
+def plan_stress(config: EvalSetConfig, slots: list[tuple[str, ...]]) -> list[tuple[bool, ...]]:
+    """Which pick-and-place slots get an awkward destination: round(stress_share x their number),
+    spread over the set by the seed (a stream of its own, so the labels' plan is unchanged)."""
+    flat = [label for scene in slots for label in scene]
+    pick_and_place = [i for i, label in enumerate(flat) if label != "not_supported"]
+    count = round(config.stress_share * len(pick_and_place))
+    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x57E5]))
+    chosen = {pick_and_place[int(i)] for i in rng.permutation(len(pick_and_place))[:count]}
+    flags = [i in chosen for i in range(len(flat))]
+    return [tuple(flags[s * config.per_scene : (s + 1) * config.per_scene]) for s in range(config.scenes)]
+
+
 @dataclass(frozen=True)
 class EvalSceneTask:
     """One eval table scene, its planned slots, and its naming scenes (picklable, self-describing)."""
@@ -127,6 +158,7 @@ class EvalSceneTask:
     order: int
     dataset_seed: int
     slots: tuple[str, ...]
+    stress: tuple[bool, ...]
     render: RenderSettings
     min_visible_fraction: float
     generator: GeneratorOptions
@@ -155,6 +187,7 @@ def run_eval_scene_task(task: EvalSceneTask) -> SceneResult:
         catalog,
         object_range=EVAL_OBJECT_RANGE,
         scene_id=task.scene_id,
+        include=(wide_destination(catalog, task.dataset_seed, task.order),),
     )
     rendered = render_and_store(
         spec, catalog, task.render, root=root, scene_rel=scene_rel_dir(shard, task.scene_id)
@@ -166,7 +199,10 @@ def run_eval_scene_task(task: EvalSceneTask) -> SceneResult:
     if not views:
         raise DatasetError(f"eval scene {task.scene_id}: no object is visible in any view")
     generator = build_generator(catalog, task.generator)
-    plain = [_slot_instruction(generator, contexts, views, label, rng) for label in task.slots]
+    plain = [
+        _slot_instruction(generator, contexts, views, label, stress, rng)
+        for label, stress in zip(task.slots, task.stress, strict=True)
+    ]
     targets = sorted({i for ins in plain for i in (ins.src_index, ins.dst_index) if i is not None})
     names = dict(zip(targets, name_bank().sample(rng, len(targets)), strict=True))
     scene_rows = [
@@ -203,14 +239,34 @@ def run_eval_scene_task(task: EvalSceneTask) -> SceneResult:
     )
 
 
+def wide_destination(catalog: Catalog, dataset_seed: int, order: int) -> str:
+    """The catalog id of the destination an eval table scene always holds: one that at least
+    `WIDE_DESTINATION_SHARE` of the graspable objects can rest on, drawn by the seed."""
+    from toolkit.sim.support import SupportTable
+
+    supports = SupportTable.of(catalog)
+    sources = [o.id for o in catalog if o.graspable]
+    wide = [
+        o.id
+        for o in catalog
+        if sum(bool(supports.placement(s, o.id)) for s in sources) >= WIDE_DESTINATION_SHARE * len(sources)
+    ]
+    if not wide:
+        raise DatasetError("the catalog has no destination that most graspable objects can rest on")
+    rng = np.random.default_rng(np.random.SeedSequence([dataset_seed, order, _DESTINATION_SEED_STREAM]))
+    return wide[int(rng.integers(len(wide)))]
+
+
 def _slot_instruction(
     generator: InstructionGenerator,
     contexts: dict[str, SceneContext],
     views: list[str],
     label: str,
+    stress: bool,
     rng: np.random.Generator,
 ) -> Instruction:
-    """An instruction whose computed label is the slot's (or an unambiguous one, logged, if none is found)."""
+    """An instruction whose computed label and placement are the slot's (or, logged, an unambiguous
+    one when none is found; its placement drawn as the view allows when the planned one is not)."""
     for _ in range(_ATTEMPTS):
         view = views[int(rng.integers(len(views)))]
         context = contexts[view]
@@ -218,7 +274,7 @@ def _slot_instruction(
             if label == "not_supported":
                 made = generator.negative(context, rng)
             else:
-                made = generator.pick_and_place(context, rng, ambiguity=label)
+                made = generator.pick_and_place(context, rng, ambiguity=label, stress=stress)
         except LanguageError as exc:
             log.debug("slot %s in view %s: %s", label, view, exc)
             continue
@@ -226,9 +282,11 @@ def _slot_instruction(
             return _stamped(made, context, label)
     view = views[int(rng.integers(len(views)))]
     log.warning("scene %s: no %s instruction found; using an unambiguous one", contexts[view].scene_id, label)
-    return _stamped(
-        generator.pick_and_place(contexts[view], rng, ambiguity="unambiguous"), contexts[view], label
-    )
+    try:
+        made = generator.pick_and_place(contexts[view], rng, ambiguity="unambiguous", stress=stress)
+    except LanguageError:
+        made = generator.pick_and_place(contexts[view], rng, ambiguity="unambiguous")
+    return _stamped(made, contexts[view], label)
 
 
 def _stamped(instruction: Instruction, context: SceneContext, requested: str) -> Instruction:
@@ -292,6 +350,7 @@ def _renamed(instruction: Instruction, names: dict[int, str]) -> Instruction:
 
 def eval_tasks(config: EvalSetConfig, root: Path) -> list[EvalSceneTask]:
     settings = RenderSettings(views=VIEW_NAMES[: config.views], width=config.width, height=config.height)
+    planned = plan_slots(config)
     return [
         EvalSceneTask(
             root=str(root),
@@ -299,11 +358,12 @@ def eval_tasks(config: EvalSetConfig, root: Path) -> list[EvalSceneTask]:
             order=i,
             dataset_seed=config.seed,
             slots=slots,
+            stress=stress,
             render=settings,
             min_visible_fraction=config.min_visible_fraction,
             generator=config.generator,
         )
-        for i, slots in enumerate(plan_slots(config))
+        for i, (slots, stress) in enumerate(zip(planned, plan_stress(config, planned), strict=True))
     ]
 
 

@@ -134,6 +134,11 @@ def _merge_counts(
         cell["instructions"] += 1
         for key, column in (("by_class", "instruction_class"), ("by_ambiguity", "ambiguity")):
             cell[key][str(r[column])] = cell[key].get(str(r[column]), 0) + 1
+        if r["instruction_class"] == "pick-and-place":
+            # How the source would rest on the destination (awkward = the stress share).
+            placements = cell.setdefault("by_placement", {})
+            placement = str(r.get("placement") or "unknown")
+            placements[placement] = placements.get(placement, 0) + 1
 
 
 def open_or_create(out_dir: Path, *, kind: str, config: dict[str, Any], seed: int) -> Manifest:

@@ -55,6 +55,7 @@ INSTRUCTIONS_SCHEMA = pa.schema(
         ("named_index", pa.int64()),
         ("name", pa.string()),
         ("template_id", pa.string()),
+        ("placement", pa.string()),
         ("meta_json", pa.string()),
     ]
 )
@@ -104,6 +105,7 @@ def instruction_row(instruction: Instruction, *, instruction_id: str, condition:
         "named_index": instruction.named_index,
         "name": instruction.name,
         "template_id": instruction.template_id,
+        "placement": instruction.placement,
         "meta_json": json.dumps(instruction.meta, ensure_ascii=False, sort_keys=True),
     }
 
@@ -125,6 +127,8 @@ def instruction_from_row(row: dict[str, Any]) -> Instruction:
         template_id=row["template_id"] or "",
         scene_id=row["scene_id"],
         view=row["view"],
+        # Datasets made before the column existed lack it: not known.
+        placement=row.get("placement") or "",
         meta=meta,
     )
 

@@ -1,7 +1,10 @@
 """The instruction generator: naming, pick-and-place and negative instructions for one scene view.
 
 Targets are visible objects only; src must be graspable, dst another object
-(a receptacle half of the time when there is one). Referring expressions are
+on which it can rest (`toolkit.sim.support`: inside a container, on a
+carrier or on a top its footprint fits), as a person would ask, except for a
+stress share (`stress_share`) of awkward destinations it does not fit,
+marked `placement = "awkward"` so that they are reported apart. Referring expressions are
 the least detailed unique ones (`references.choose_reference`); names come
 from a `NameBank`, one per object, unique within the scene. Ambiguous
 instructions are made on purpose at `ambiguous_rate`, and their label is
@@ -26,11 +29,13 @@ from toolkit.language.references import Reference, choose_reference
 from toolkit.language.rename import rename
 from toolkit.language.templates import SELECTABLE_SPLITS, Template, TemplateSet, default_templates
 from toolkit.sim.catalog import Catalog
+from toolkit.sim.support import SupportTable
 
 # Which span carries a deliberate ambiguity: mostly the object to pick.
 _AMBIGUOUS_SRC_SHARE = 0.7
-_RECEPTACLE_DST_SHARE = 0.5
 _PAIR_ATTEMPTS = 8
+# Awkward destinations (the source does not fit them) kept on purpose, reported apart.
+STRESS_SHARE = 0.05
 
 
 @dataclass(frozen=True)
@@ -43,7 +48,9 @@ class GeneratorConfig:
     which `incorrect_share` are incorrect_reference (the rest
     multiple_candidates). `spatial_rate`: share of references that use a
     spatial relation by choice; `overspecify_rate`: share that use one detail
-    level more than needed.
+    level more than needed; `stress_share`: share of pick-and-place
+    instructions whose destination the source does not fit (where the view
+    has one; `placement = "awkward"`).
     """
 
     split: str = "train"
@@ -54,6 +61,7 @@ class GeneratorConfig:
     incorrect_share: float = 0.45
     spatial_rate: float = 0.1
     overspecify_rate: float = 0.15
+    stress_share: float = STRESS_SHARE
     style: SurfaceStyle = dataclasses.field(default_factory=SurfaceStyle)
 
     def __post_init__(self) -> None:
@@ -89,7 +97,10 @@ class InstructionGenerator:
         self.config = config
         self.names = names
         self.templates = templates or default_templates()
-        self._negatives = NegativeMaker(catalog, self.templates, config.split, config.style, self._reference)
+        self.supports = SupportTable.of(catalog)
+        self._negatives = NegativeMaker(
+            catalog, self.supports, self.templates, config.split, config.style, self._reference
+        )
 
     # ------------------------------------------------------------------ public API
     def generate(self, context: SceneContext, rng: np.random.Generator, n: int) -> list[Instruction]:
@@ -114,14 +125,17 @@ class InstructionGenerator:
         src: int | None = None,
         dst: int | None = None,
         ambiguity: str | None = None,
+        stress: bool | None = None,
     ) -> Instruction:
         """A pick-and-place instruction about visible objects (chosen at random unless given).
 
-        `ambiguity` forces a label; LanguageError when the scene cannot give it.
+        `ambiguity` forces a label; `stress` forces an awkward destination (True) or one the
+        source fits (False); None draws it at `stress_share`. LanguageError when the scene
+        cannot give what was forced.
         """
         if ambiguity is not None and ambiguity not in AMBIGUITY_LABELS:
             raise LanguageError(f"ambiguity must be one of {AMBIGUITY_LABELS}, got {ambiguity!r}")
-        src_i, dst_i, refs = self._referable_pair(context, rng, src, dst)
+        src_i, dst_i, refs = self._referable_pair(context, rng, src, dst, stress)
         wanted = ambiguity if ambiguity is not None else self._sample_ambiguity(rng)
         indices = {"src": src_i, "dst": dst_i}
         ambiguous_role: str | None = None
@@ -138,11 +152,9 @@ class InstructionGenerator:
                     break
             if ambiguous_role is None and ambiguity is not None:
                 raise LanguageError(f"scene {context.scene_id!r} allows no {ambiguity} reference here")
-        dst_obj = self.catalog[context.object(dst_i).catalog_id]
-        extra = {
-            "prep": "in" if dst_obj.receptacle == "in" else "on",
-            "prep_to": "into" if dst_obj.receptacle == "in" else "onto",
-        }
+        src_id, dst_id = context.object(src_i).catalog_id, context.object(dst_i).catalog_id
+        inside = self.supports.preposition(dst_id) == "in"
+        extra = {"prep": "in" if inside else "on", "prep_to": "into" if inside else "onto"}
         template = self._template("pick-and-place", rng)
         slots = [self._slot(role, refs[role], indices[role], context, rng) for role in ("src", "dst")]
         composed = compose(template, slots, rng, style=self.config.style, extra=extra)
@@ -156,6 +168,7 @@ class InstructionGenerator:
             template_id=template.id,
             scene_id=context.scene_id,
             view=context.view,
+            placement=self.supports.placement(src_id, dst_id) or "awkward",
             meta={
                 "references": composed.references,
                 "span_labels": composed.labels,
@@ -240,35 +253,66 @@ class InstructionGenerator:
         visible = context.visible
         return len(visible) >= 2 and any(self.catalog[o.catalog_id].graspable for o in visible)
 
-    def _choose_pair(
-        self, context: SceneContext, rng: np.random.Generator, src: int | None, dst: int | None
+    def choose_pair(
+        self,
+        context: SceneContext,
+        rng: np.random.Generator,
+        *,
+        src: int | None = None,
+        dst: int | None = None,
+        stress: bool | None = None,
     ) -> tuple[int, int]:
+        """A (src, dst) pair of visible objects: src graspable, dst one that src can rest on
+        (`SupportTable.placement`), or with `stress` one it does not fit; see `pick_and_place`."""
         visible = context.require_visible()
-        if src is None:
-            graspable = [o.index for o in visible if self.catalog[o.catalog_id].graspable and o.index != dst]
-            if not graspable:
-                raise LanguageError(
-                    f"scene {context.scene_id!r} view {context.view!r} has no visible graspable object"
-                )
-            src = graspable[int(rng.integers(len(graspable)))]
-        else:
+        if src is not None:
             self._require_target(context, src, role="src")
             if not self.catalog[context.object(src).catalog_id].graspable:
                 raise LanguageError(f"src object {src} ({context.object(src).catalog_id}) is not graspable")
-        if dst is None:
-            others = [o.index for o in visible if o.index != src]
-            if not others:
-                raise LanguageError(
-                    f"scene {context.scene_id!r} has no visible object to place onto besides {src}"
-                )
-            receptacles = [k for k in others if self.catalog[context.object(k).catalog_id].receptacle]
-            pool = receptacles if receptacles and rng.random() < _RECEPTACLE_DST_SHARE else others
-            dst = pool[int(rng.integers(len(pool)))]
-        else:
+        if dst is not None:
             self._require_target(context, dst, role="dst")
-        if dst == src:
+        if src is not None and src == dst:
             raise LanguageError(f"src and dst must be different objects, both are {src}")
-        return src, dst
+        where = f"scene {context.scene_id!r} view {context.view!r}"
+        sources = (
+            [src]
+            if src is not None
+            else [o.index for o in visible if self.catalog[o.catalog_id].graspable and o.index != dst]
+        )
+        if not sources:
+            raise LanguageError(f"{where} has no visible graspable object")
+        if len(visible) < 2:
+            raise LanguageError(f"{where} has no visible object to place onto besides {sources[0]}")
+        wanted_stress = rng.random() < self.config.stress_share if stress is None else stress
+        pairs = self._pairs(context, sources, dst, awkward=wanted_stress)
+        if not pairs and stress is None:
+            # What the view allows: an awkward pair where nothing fits, a fitting one where all do.
+            pairs = self._pairs(context, sources, dst, awkward=not wanted_stress)
+        if not pairs:
+            kind = "an awkward" if wanted_stress else "a fitting"
+            raise LanguageError(f"{where} has no visible pair with {kind} destination")
+        # Sources first, then their destinations: a source with one place is as likely as one with many.
+        chosen_src = sorted(pairs)[int(rng.integers(len(pairs)))]
+        options = pairs[chosen_src]
+        return chosen_src, options[int(rng.integers(len(options)))]
+
+    def _pairs(
+        self, context: SceneContext, sources: list[int], dst: int | None, *, awkward: bool
+    ) -> dict[int, list[int]]:
+        """Per source, the visible destinations it fits (or, `awkward`, does not fit)."""
+        out: dict[int, list[int]] = {}
+        for s in sources:
+            src_id = context.object(s).catalog_id
+            options = [
+                o.index
+                for o in context.visible
+                if o.index != s
+                and (dst is None or o.index == dst)
+                and bool(self.supports.placement(src_id, o.catalog_id)) != awkward
+            ]
+            if options:
+                out[s] = options
+        return out
 
     def _require_target(self, context: SceneContext, index: int, *, role: str) -> None:
         context.require_visible()
@@ -276,12 +320,17 @@ class InstructionGenerator:
             raise LanguageError(f"{role} object {index} is not visible in view {context.view!r}")
 
     def _referable_pair(
-        self, context: SceneContext, rng: np.random.Generator, src: int | None, dst: int | None
+        self,
+        context: SceneContext,
+        rng: np.random.Generator,
+        src: int | None,
+        dst: int | None,
+        stress: bool | None,
     ) -> tuple[int, int, dict[str, Reference]]:
         """A (src, dst) pair with unique references; sampled objects that nothing identifies are redrawn."""
         failure: LanguageError | None = None
         for _ in range(_PAIR_ATTEMPTS):
-            src_i, dst_i = self._choose_pair(context, rng, src, dst)
+            src_i, dst_i = self.choose_pair(context, rng, src=src, dst=dst, stress=stress)
             try:
                 refs = {
                     "src": self._reference(src_i, context, rng),

@@ -27,6 +27,7 @@ from toolkit.language.records import Instruction
 from toolkit.language.references import Reference, candidates, fitting, plain, usable_expressions
 from toolkit.language.templates import Template, TemplateSet
 from toolkit.sim.catalog import Catalog, Expression
+from toolkit.sim.support import SupportTable
 
 NEGATIVE_MIX = (("nonexistent", 0.35), ("non_executable", 0.3), ("description", 0.2), ("random", 0.15))
 FAKER_SENTENCE_SHARE = 0.35
@@ -41,12 +42,14 @@ class NegativeMaker:
     def __init__(
         self,
         catalog: Catalog,
+        supports: SupportTable,
         templates: TemplateSet,
         split: str,
         style: SurfaceStyle,
         reference: ReferenceFn,
     ) -> None:
         self.catalog = catalog
+        self.supports = supports
         self.templates = templates
         self.split = split
         self.style = style
@@ -88,7 +91,7 @@ class NegativeMaker:
         receptacle = (
             phantom_receptacle
             if missing_role == "dst"
-            else self.catalog[context.object(real).catalog_id].receptacle
+            else self.supports.receptacle(context.object(real).catalog_id)
         )
         slots = [
             Slot(
@@ -135,7 +138,7 @@ class NegativeMaker:
         ]
         category = self.catalog[context.object(int(rng.choice(visible))).catalog_id].category
         dst_receptacle = (
-            self.catalog[context.object(roles["dst"]).catalog_id].receptacle if "dst" in roles else ""
+            self.supports.receptacle(context.object(roles["dst"]).catalog_id) if "dst" in roles else ""
         )
         extra = {"plural": pluralise(category), **_preps(dst_receptacle)}
         return self._build(template, slots, context, rng, "non_executable", extra)
@@ -188,7 +191,7 @@ class NegativeMaker:
                 if {key for key, _ in e.attributes} & _IDENTITY_KEYS and not fitting(e, context, self.catalog)
             ]
             if pool:
-                return plain(pool[int(rng.integers(len(pool)))]), obj.receptacle
+                return plain(pool[int(rng.integers(len(pool)))]), self.supports.receptacle(obj.id)
         return None
 
     def _real_slot(

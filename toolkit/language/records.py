@@ -13,6 +13,10 @@ from typing import Any
 ENTITY_TYPES = ("name", "object_to_be_named", "src", "dst")
 INSTRUCTION_CLASSES = ("naming-object", "pick-and-place", "instruction-not-supported")
 AMBIGUITY_LABELS = ("unambiguous", "multiple_candidates", "incorrect_reference")
+# Where a pick-and-place source would rest on its destination (`toolkit.sim.support`): in a
+# container, on a carrier, on a top; "awkward" where it does not fit (the stress share); "" when
+# not known (not pick-and-place, imported, or made before this field existed).
+PLACEMENTS = ("in", "on", "top", "awkward")
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,9 @@ class Instruction:
     (pick-and-place); `named_index` the object being named (naming-object).
     `name` is the name the instruction gives or uses, if any. `ambiguity`
     is computed from the scene and the catalog, never assigned at random.
+    `placement` (pick-and-place): how the source would rest on the
+    destination, one of `PLACEMENTS` ("awkward": a destination it does not
+    fit, kept on purpose as a stress share), or "" when not known.
     """
 
     text: str
@@ -74,6 +81,7 @@ class Instruction:
     template_id: str = ""
     scene_id: str = ""
     view: str = ""
+    placement: str = ""
     meta: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -89,6 +97,7 @@ class Instruction:
             "template_id": self.template_id,
             "scene_id": self.scene_id,
             "view": self.view,
+            "placement": self.placement,
             "meta": dict(self.meta),
         }
 
@@ -110,5 +119,6 @@ class Instruction:
             template_id=str(raw.get("template_id", "")),
             scene_id=str(raw.get("scene_id", "")),
             view=str(raw.get("view", "")),
+            placement=str(raw.get("placement") or ""),
             meta=dict(raw.get("meta", {})),
         )

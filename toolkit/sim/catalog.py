@@ -33,7 +33,6 @@ ATTRIBUTE_KEYS = (
     "content",
     "animal",
 )
-RECEPTACLE_KINDS = ("", "on", "in")
 
 Tag = tuple[str, str]
 
@@ -55,7 +54,11 @@ class Expression:
 
 @dataclass(frozen=True)
 class CatalogObject:
-    """One household-like object: identity, appearance, affordances, language."""
+    """One household-like object: identity, appearance, affordances, language.
+
+    Where other objects can rest on it is not stated here: its shape builder
+    derives it (`toolkit.sim.support.SupportTable`).
+    """
 
     id: str
     kind: str
@@ -67,7 +70,6 @@ class CatalogObject:
     parts: tuple[str, ...]
     shape: Mapping[str, Any]
     graspable: bool
-    receptacle: str
     content: str = ""
     animal: str = ""
     extra: tuple[Expression, ...] = ()
@@ -187,18 +189,19 @@ def _parse_object(entry: Mapping[str, Any], colors: Mapping[str, Any]) -> Catalo
             parts=tuple(entry.get("parts", ())),
             shape=dict(entry["shape"]),
             graspable=bool(entry["graspable"]),
-            receptacle=str(entry.get("receptacle", "")),
             content=str(entry.get("content", "")),
             animal=str(entry.get("animal", "")),
             extra=tuple(_parse_extra(e) for e in entry.get("extra", ())),
         )
     except KeyError as exc:
         raise CatalogError(f"object {object_id!r} lacks field {exc.args[0]!r}") from None
+    if "receptacle" in entry:
+        raise CatalogError(
+            f"object {object_id!r}: `receptacle` is derived from the shape (toolkit.sim.support); remove it"
+        )
     unknown = [c for c in obj.colors if c not in colors]
     if unknown:
         raise CatalogError(f"object {obj.id!r} uses colours not in [colors]: {unknown}")
-    if obj.receptacle not in RECEPTACLE_KINDS:
-        raise CatalogError(f"object {obj.id!r}: receptacle must be one of {RECEPTACLE_KINDS}")
     expressions = compose_expressions(obj)
     return CatalogObject(**{**obj.__dict__, "expressions": expressions})
 

@@ -56,13 +56,19 @@ def catalog(
     Example: nametk sim catalog --category bottle --expressions
     """
     from toolkit.sim.catalog import default_catalog
+    from toolkit.sim.support import default_supports
 
     shown = [o for o in default_catalog() if category in (None, o.category)]
     if not shown:
         raise SceneError(f"no catalog object has category {category!r}")
+    supports = default_supports()
     for obj in shown:
+        support = supports.support(obj.id)
         affordance = ("graspable" if obj.graspable else "fixed") + (
-            f", receives {obj.receptacle}" if obj.receptacle else ""
+            ""
+            if support is None
+            else f", {support.kind} {support.size_xy_m[0] * 100:.0f}x{support.size_xy_m[1] * 100:.0f} cm"
+            f" at {support.height_m * 100:.1f} cm"
         )
         typer.echo(f"{obj.id:<24} {obj.kind:<24} {obj.category:<14} {affordance}")
         if expressions:

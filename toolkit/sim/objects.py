@@ -18,6 +18,7 @@ import numpy as np
 
 from toolkit.errors import CatalogError
 from toolkit.sim.catalog import Catalog, CatalogObject
+from toolkit.sim.support import Support, flat_top, walled_floor
 
 G = mujoco.mjtGeom
 # Objects are hollow-ish household things, not solid water: a lower density
@@ -28,10 +29,13 @@ OBJECT_FRICTION = (1.0, 0.01, 0.002)
 
 @dataclass(frozen=True)
 class Footprint:
-    """Placement extent of a built object: bounding radius in xy and height, metres."""
+    """Placement extent of a built object: bounding radius in xy and height, metres; and where another
+    object can rest on it (`toolkit.sim.support`), derived from the same parameters as its collision
+    geoms (None: its top is curved)."""
 
     radius_m: float
     height_m: float
+    support: Support | None = None
 
 
 class _Builder:
@@ -147,7 +151,7 @@ def _bottle(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(G.mjGEOM_CYLINDER, (neck * 1.2, 0.04 * h), (0, 0, 0.96 * h), p["cap"])
     if "label" in p:
         b.geom(G.mjGEOM_CYLINDER, (r * 1.02, 0.12 * h), (0, 0, 0.3 * h), p["label"], collide=False)
-    return Footprint(r, h)
+    return Footprint(r, h, flat_top((2.4 * neck, 2.4 * neck), h, round=True))
 
 
 def _dispenser(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -158,7 +162,7 @@ def _dispenser(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(G.mjGEOM_BOX, (0.9 * r, 0.3 * r, 0.04 * h), (0.4 * r, 0, 0.94 * h), p["pump"])
     if p.get("trigger"):
         b.geom(G.mjGEOM_BOX, (0.12 * r, 0.25 * r, 0.08 * h), (0.9 * r, 0, 0.84 * h), p["pump"], collide=False)
-    return Footprint(1.3 * r, h)
+    return Footprint(1.3 * r, h, flat_top((1.8 * r, 0.6 * r), 0.98 * h, offset_xy_m=(0.4 * r, 0.0)))
 
 
 def _can(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -167,7 +171,7 @@ def _can(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(G.mjGEOM_CYLINDER, (r * 0.97, 0.004), (0, 0, h), p.get("lid", "silver"), collide=False)
     if "label" in p:
         b.geom(G.mjGEOM_CYLINDER, (r * 1.01, 0.22 * h), (0, 0, 0.5 * h), p["label"], collide=False)
-    return Footprint(r, h)
+    return Footprint(r, h, flat_top((2 * r, 2 * r), h, round=True))
 
 
 def _cup(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -178,7 +182,8 @@ def _cup(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(G.mjGEOM_CYLINDER, (0.88 * r, 0.002), (0, 0, h), "grey", collide=False, alpha=alpha)
     if "band" in p:
         b.geom(G.mjGEOM_CYLINDER, (r * 1.02, 0.18 * h), (0, 0, 0.5 * h), p["band"], collide=False)
-    return Footprint(r, h)
+    # The cup collides as a closed cylinder (its opening is only drawn): what rests on it rests on a top.
+    return Footprint(r, h, flat_top((2 * r, 2 * r), h, round=True))
 
 
 def _mug(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -186,14 +191,14 @@ def _mug(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     r, h = fp.radius_m, fp.height_m
     handle = p.get("handle", p["body"])
     b.geom(G.mjGEOM_BOX, (0.012, 0.005, 0.3 * h), (r + 0.01, 0, 0.5 * h), handle)
-    return Footprint(r + 0.022, h)
+    return Footprint(r + 0.022, h, fp.support)
 
 
 def _jar(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     r, h = float(p["radius"]), float(p["height"])
     b.geom(G.mjGEOM_CYLINDER, (r, 0.42 * h), (0, 0, 0.42 * h), p["body"])
     b.geom(G.mjGEOM_CYLINDER, (1.04 * r, 0.08 * h), (0, 0, 0.92 * h), p["lid"])
-    return Footprint(1.04 * r, h)
+    return Footprint(1.04 * r, h, flat_top((2.08 * r, 2.08 * r), h, round=True))
 
 
 def _box(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -215,7 +220,7 @@ def _box(b: _Builder, p: Mapping[str, Any]) -> Footprint:
         b.geom(
             G.mjGEOM_BOX, (0.006, sy / 2 + 0.001, sz / 2 + 0.001), (0, 0, sz / 2), p["label"], collide=False
         )
-    return Footprint(math.hypot(sx, sy) / 2, sz)
+    return Footprint(math.hypot(sx, sy) / 2, sz, flat_top((sx, sy), sz))
 
 
 def _book(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -235,7 +240,7 @@ def _book(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     b.geom(
         G.mjGEOM_BOX, (0.003, sy / 2, sz / 2 - cover), (-sx / 2 + 0.003, 0, sz / 2), p["body"], collide=False
     )
-    return Footprint(math.hypot(sx, sy) / 2, sz)
+    return Footprint(math.hypot(sx, sy) / 2, sz, flat_top((sx, sy), sz))
 
 
 def _fruit(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -358,7 +363,7 @@ def _toothbrush(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     length = float(p["length"])
     b.geom(G.mjGEOM_BOX, (0.008, length / 2, 0.006), (0, 0, 0.006), p["body"])
     b.geom(G.mjGEOM_BOX, (0.006, 0.012, 0.005), (0, length / 2 - 0.014, 0.017), p["bristles"], collide=False)
-    return Footprint(length / 2, 0.022)
+    return Footprint(length / 2, 0.022, flat_top((0.016, length), 0.012))
 
 
 def _pen(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -381,19 +386,22 @@ def _cube(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     s = float(p["size"])
     material = b.pattern("cube", p["body"], p["accent"], repeat=3.0)
     b.geom(G.mjGEOM_BOX, (s / 2, s / 2, s / 2), (0, 0, s / 2), p["body"], material=material)
-    return Footprint(s * 0.71, s)
+    return Footprint(s * 0.71, s, flat_top((s, s), s))
 
 
 def _sponge(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     sx, sy, sz = (float(v) for v in p["size"])
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, 0.35 * sz), (0, 0, 0.35 * sz), p["body"])
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, 0.15 * sz), (0, 0, 0.85 * sz), p["top"])
-    return Footprint(math.hypot(sx, sy) / 2, sz)
+    return Footprint(math.hypot(sx, sy) / 2, sz, flat_top((sx, sy), sz))
 
 
-def _walls(b: _Builder, sx: float, sy: float, sz: float, color: str, material: str = "") -> None:
-    """A base and four walls: trays and open boxes that objects go on or in."""
-    t = 0.006
+WALL_M = 0.006  # thickness of the base and walls of trays and open boxes
+
+
+def _walls(b: _Builder, sx: float, sy: float, sz: float, color: str, material: str = "") -> Support:
+    """A base and four walls: trays and open boxes that objects go on or in; returns the floor's support."""
+    t = WALL_M
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, t / 2), (0, 0, t / 2), color, material=material)
     for sign in (-1, 1):
         b.geom(
@@ -402,19 +410,18 @@ def _walls(b: _Builder, sx: float, sy: float, sz: float, color: str, material: s
         b.geom(
             G.mjGEOM_BOX, (sx / 2, t / 2, sz / 2), (0, sign * (sy - t) / 2, sz / 2), color, material=material
         )
+    return walled_floor((sx - 2 * t, sy - 2 * t), t, sz)
 
 
 def _tray(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     sx, sy, sz = (float(v) for v in p["size"])
-    _walls(b, sx, sy, sz, p["body"])
-    return Footprint(math.hypot(sx, sy) / 2, sz)
+    return Footprint(math.hypot(sx, sy) / 2, sz, _walls(b, sx, sy, sz, p["body"]))
 
 
 def _open_box(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     sx, sy, sz = (float(v) for v in p["size"])
     material = b.pattern("weave", p["body"], "brown", repeat=8.0) if p.get("pattern") else ""
-    _walls(b, sx, sy, sz, p["body"], material)
-    return Footprint(math.hypot(sx, sy) / 2, sz)
+    return Footprint(math.hypot(sx, sy) / 2, sz, _walls(b, sx, sy, sz, p["body"], material))
 
 
 def _bowl(b: _Builder, p: Mapping[str, Any]) -> Footprint:
@@ -428,9 +435,9 @@ def _bowl(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     # Physics sees a base and a ring of wall slabs; a mesh would collide as its convex hull.
     b.geom(G.mjGEOM_CYLINDER, (0.5 * r, t / 2), (0, 0, t / 2), p["body"], alpha=0.0)
     segments = 12
+    rr = 0.78 * r
     for k in range(segments):
         a = 2 * math.pi * k / segments
-        rr = 0.78 * r
         b.geom(
             G.mjGEOM_BOX,
             (t / 2, math.pi * rr / segments, h / 2),
@@ -439,14 +446,16 @@ def _bowl(b: _Builder, p: Mapping[str, Any]) -> Footprint:
             alpha=0.0,
             quat=_axis_quat("z", a),
         )
-    return Footprint(r, h)
+    # The slabs' inner faces, t / 2 inside the ring, bound the opening (its inscribed circle).
+    opening = 2 * (rr - t / 2)
+    return Footprint(r, h, walled_floor((opening, opening), t, h, round=True))
 
 
 def _plate(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     r = float(p["radius"])
     b.geom(G.mjGEOM_CYLINDER, (r, 0.006), (0, 0, 0.006), p["body"])
     b.geom(G.mjGEOM_CYLINDER, (0.7 * r, 0.0005), (0, 0, 0.0125), "silver", collide=False, alpha=0.3)
-    return Footprint(r, 0.013)
+    return Footprint(r, 0.013, flat_top((2 * r, 2 * r), 0.012, round=True))
 
 
 TEMPLATES: Mapping[str, Callable[[_Builder, Mapping[str, Any]], Footprint]] = {

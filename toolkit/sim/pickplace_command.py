@@ -32,14 +32,18 @@ VIDEO_FPS = 25.0
 
 
 def choose_pair(catalog: Catalog, rng: np.random.Generator) -> tuple[str, str]:
-    """A random (src, dst) pair of catalog ids: a graspable source and a destination that is a
-    receptacle the Panda cannot lift itself (a tray, plate, book, bowl, box or basket), which is
-    what "put X on/in Y" asks for and what a dropped object can rest on."""
-    sources = [o.id for o in catalog if o.graspable]
-    destinations = [o.id for o in catalog if o.receptacle and not o.graspable]
-    if not sources or not destinations:
-        raise SceneError("the catalog has no graspable object or no receptacle to choose a pair from")
-    return str(rng.choice(sources)), str(rng.choice(destinations))
+    """A random (src, dst) pair of catalog ids: a graspable source and a destination it can rest on
+    (`toolkit.sim.support`: in a container, on a carrier or on a top its footprint fits), as the
+    instruction generator chooses them outside its stress share."""
+    from toolkit.sim.support import SupportTable
+
+    supports = SupportTable.of(catalog)
+    pairs = [(s.id, d.id) for s in catalog if s.graspable for d in catalog if supports.placement(s.id, d.id)]
+    if not pairs:
+        raise SceneError("the catalog has no graspable object that can rest on another")
+    sources = sorted({s for s, _ in pairs})
+    src = str(rng.choice(sources))
+    return src, str(rng.choice([d for s, d in pairs if s == src]))
 
 
 def scene_for(seed: int, catalog: Catalog, src_id: str | None,

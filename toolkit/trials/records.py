@@ -56,6 +56,12 @@ class TrialSpec:
         )
 
     @property
+    def placement(self) -> str:
+        """How the source would rest on the destination (`Instruction.placement`): "in", "on",
+        "top", "awkward" (the stress share, reported apart), or "" (naming trials, older eval sets)."""
+        return str(self.instruction.get("placement") or "")
+
+    @property
     def table_scene_id(self) -> str:
         return str(self.instruction.get("meta", {}).get("shows_scene_id") or self.scene_id)
 
@@ -90,7 +96,10 @@ class TrialResult:
     ("" for naming trials); ambiguity: the label of the instruction as written
     without names (so both conditions are split the same way). success,
     class_ok and phrases_ok are None for a trial nobody has judged (one
-    imported from a real robot's ROS 2 bag, `toolkit.ros2`).
+    imported from a real robot's ROS 2 bag, `toolkit.ros2`). placement:
+    `TrialSpec.placement` ("awkward" marks the stress share of destinations
+    the source does not fit; "" where not known, as in rows written before
+    the field existed).
     """
 
     trial_id: str
@@ -118,6 +127,7 @@ class TrialResult:
     bytes: int
     status: str
     wall_s: float
+    placement: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -10,7 +10,10 @@ the end. A progress bar counts finished trials (from their rows on disk, so
 it moves trial by trial) and the successes so far.
 
 Each worker process loads the models once (`_models`, a per-process cache
-keyed by the checkpoint folders) and MuJoCo per trial.
+keyed by the checkpoint folders) and MuJoCo per trial; on Ray a worker is a
+long-lived actor process, so the same holds there. Ray's workers read the
+eval set and write the run folder at the driver's paths: on a cluster they
+need it on a file system they all mount at the same path.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from toolkit.trials.records import SceneTask, TrialOutcome, TrialResult, TrialSp
 
 if TYPE_CHECKING:
     from toolkit.dataset.reader import Dataset
+    from toolkit.executor import Backend, Executor
     from toolkit.matcher.embedders import Embedder
     from toolkit.model.predict import IMDETR
 
@@ -153,22 +157,20 @@ def open_eval_set(pipeline: Pipeline) -> Dataset | None:
     return dataset
 
 
-def make_run_eval_set(pipeline: Pipeline, run_dir: Path, *, workers: int | None, progress: bool) -> Dataset:
+def make_run_eval_set(pipeline: Pipeline, run_dir: Path, *, executor: Executor, progress: bool) -> Dataset:
     """The pipeline's eval set made (resumably) inside the run folder, from its seed and sizes."""
     from toolkit.dataset.eval_set import make_eval_set
     from toolkit.dataset.reader import open_dataset
-    from toolkit.executor import make_executor
 
     source, out = pipeline.eval_set, run_dir / EVAL_SET_DIR
-    with make_executor(workers) as executor:
-        make_eval_set(
-            out,
-            seed=source.seed,
-            scenes=source.scenes,
-            per_scene=source.per_scene,
-            executor=executor,
-            progress=progress,
-        )
+    make_eval_set(
+        out,
+        seed=source.seed,
+        scenes=source.scenes,
+        per_scene=source.per_scene,
+        executor=executor,
+        progress=progress,
+    )
     return open_dataset(out)
 
 
@@ -380,6 +382,7 @@ def _run_trial(
         bytes=0 if path is None else path.stat().st_size,
         status="finished",
         wall_s=round(time.perf_counter() - t0, 3),
+        placement=spec.placement,
     )
 
 
@@ -387,20 +390,40 @@ def _run_trial(
 
 
 def run_pipeline(
-    pipeline: Pipeline, run_dir: Path, *, workers: int | None = None, progress: bool = True
+    pipeline: Pipeline,
+    run_dir: Path,
+    *,
+    workers: int | None = None,
+    backend: Backend | None = None,
+    progress: bool = True,
 ) -> RunSummary:
-    """Run (or resume) every trial of `pipeline` into `run_dir`."""
+    """Run (or resume) every trial of `pipeline` into `run_dir`, on `backend` (default: the
+    pipeline's [run] executor) with `workers` workers (default: its [run] workers)."""
     from toolkit.executor import make_executor
 
     t0 = time.perf_counter()
-    # Everything that can be checked is checked before the run folder is touched.
+    # Everything that can be checked is checked before the run folder is touched, and the executor
+    # starts first too: a Ray cluster that cannot be joined leaves the folder as it was.
     checkpoints = checkpoint_dirs(pipeline)
     named = open_eval_set(pipeline)
-    run_dir = Path(run_dir)
+    chosen = make_executor(workers or pipeline.run.workers, backend or pipeline.run.backend)
+    with chosen as executor:
+        return _run(pipeline, Path(run_dir), checkpoints, named, executor, progress=progress, t0=t0)
+
+
+def _run(
+    pipeline: Pipeline,
+    run_dir: Path,
+    checkpoints: dict[str, Path],
+    named: Dataset | None,
+    executor: Executor,
+    *,
+    progress: bool,
+    t0: float,
+) -> RunSummary:
     run_dir.mkdir(parents=True, exist_ok=True)
     run_id = _start_or_resume(pipeline, run_dir, checkpoints)
-    workers = workers or pipeline.run.workers
-    dataset = named or make_run_eval_set(pipeline, run_dir, workers=workers, progress=progress)
+    dataset = named or make_run_eval_set(pipeline, run_dir, executor=executor, progress=progress)
     prov = provenance(pipeline, checkpoints)
     tasks = plan_tasks(dataset, pipeline, run_dir, run_id, prov)
     planned = [t for task in tasks for t in task.trials]
@@ -420,7 +443,7 @@ def run_pipeline(
         len(done_before),
         interrupted,
     )
-    with _progress(progress, run_dir, planned), make_executor(workers) as executor:
+    with _progress(progress, run_dir, planned):
         for _ in executor.map_unordered(run_scene_task, todo):
             write_index(run_dir)
     index = write_index(run_dir)
