@@ -58,3 +58,29 @@ def test_a_trial_without_truth_is_replayed_as_unscorable_and_counted_unknown(tmp
         assert metrics["rates"][key]["all"]["sr_unknown"] == 1
         assert metrics["rates"][key]["all"]["SR"]["n"] == 0 and metrics["rates"][key]["all"]["ICR"]["n"] == 0
     assert metrics["errors"] == []
+
+
+def test_the_report_of_a_paper_procedure_run_puts_table_ii_beside_ours(tmp_path, scenes):
+    import json
+
+    import pandas as pd
+
+    from toolkit.evaluate.metrics import compute_metrics
+    from toolkit.evaluate.replay import _replay_file
+    from toolkit.report.build import Evaluation, build_report
+    from toolkit.report.document import Heading, Table
+
+    bag = make_bag(tmp_path, scenes)
+    text = mapping_text(procedure='"paper_real_robot"')
+    import_bags([bag.path], load_mapping(write_mapping(tmp_path, text)), tmp_path / "run")
+    rows = [
+        _replay_file(tmp_path / "run" / "trials" / f"bag-t00{i}.mcap", kind, None, {}, None)  # type: ignore[arg-type]
+        for i, kind in enumerate(("naming", "manipulation"))
+    ]
+    metrics = {**compute_metrics(pd.DataFrame(rows)), "run": {"run_dir": str(tmp_path / "run")}}
+    report = build_report(Evaluation(tmp_path, pd.DataFrame(rows), json.loads(json.dumps(metrics))))
+    blocks = list(report.blocks)
+    at = next(i for i, b in enumerate(blocks) if isinstance(b, Heading) and "Table II" in b.text)
+    table = blocks[at + 1]
+    assert isinstance(table, Table)
+    assert table.rows[0] == ("ours", "-", "-") and table.rows[1] == ("paper", "95.0 (19/20)", "45.0 (9/20)")

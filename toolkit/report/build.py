@@ -27,7 +27,7 @@ from toolkit.evaluate.evaluate import EVAL_TABLE, METRICS_FILE
 from toolkit.evaluate.statistics import Rate
 from toolkit.report import figures
 from toolkit.report.document import Figure, Gallery, Heading, Paragraph, Report, Table
-from toolkit.report.paper import TABLE_I
+from toolkit.report.paper import TABLE_I, TABLE_II_REAL_ROBOT
 
 CONDITIONS = {"without_naming": "w/o naming", "with_naming": "w/ naming"}
 SUBSETS = ("all", "unambiguous", "ambiguous")
@@ -75,7 +75,8 @@ def build_report(evaluation: Evaluation, *, gallery: int = 12) -> Report:
     run = evaluation.metrics.get("run", {})
     report = Report(f"Evaluation of run {run.get('run_id') or evaluation.folder.name}")
     report.add(Paragraph(_summary(evaluation)))
-    report.add(*_table_i(evaluation), *_paired(evaluation), *_charts(evaluation), *_naming(evaluation))
+    report.add(*_table_i(evaluation), *_table_ii(evaluation))
+    report.add(*_paired(evaluation), *_charts(evaluation), *_naming(evaluation))
     report.add(*_confusion(evaluation), *_failures(evaluation))
     report.add(*_gallery(evaluation, gallery), *_errors(evaluation), *_provenance(evaluation))
     return report
@@ -111,6 +112,39 @@ def _table_i(evaluation: Evaluation) -> Iterator[Table | Heading | Paragraph]:
         "instruction, as in the paper: an instruction with naming whose names were all named successfully "
         "beforehand. BR is the system's: the boxes of the objects the robot was sent to (for a name, the "
         "matcher's choice). With naming, SR also requires the naming to have succeeded."
+    )
+
+
+def _table_ii(evaluation: Evaluation) -> Iterator[Table | Heading | Paragraph]:
+    """The paper's real-robot table beside ours, for a run imported from ROS 2 bags with the paper's
+    real-robot procedure (`procedure = "paper_real_robot"` in its mapping, see toolkit/ros2)."""
+    run_file = Path(str(evaluation.metrics.get("run", {}).get("run_dir", ""))) / "run.json"
+    if not run_file.is_file():
+        return
+    run = json.loads(run_file.read_text(encoding="utf-8"))
+    if run.get("mapping", {}).get("procedure") != "paper_real_robot":
+        return
+    ours = {kind: evaluation.rate("with_naming", kind, "all", "SR") for kind in ("naming", "manipulation")}
+    unknown = {
+        kind: evaluation.metrics["rates"].get(f"with_naming/{kind}", {}).get("all", {}).get("sr_unknown", 0)
+        for kind in ours
+    }
+    yield Heading("Table II: real-robot results, ours beside the paper's")
+    yield Table(
+        ("", "naming SR", "manipulation SR"),
+        (
+            ("ours", cell(ours["naming"]), cell(ours["manipulation"])),
+            (
+                "paper",
+                cell(TABLE_II_REAL_ROBOT["naming SR"], interval=False),
+                cell(TABLE_II_REAL_ROBOT["SR"], interval=False),
+            ),
+        ),
+    )
+    yield Paragraph(
+        "Real trials are imported from ROS 2 bags; no physics judges them, so their SR counts only trials "
+        f"whose outcome a person annotated: {unknown['naming']} naming and {unknown['manipulation']} "
+        "manipulation trials are not judged yet (SR unknown). The paper ran the procedure 20 times."
     )
 
 
