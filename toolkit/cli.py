@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 import typer
 
+from toolkit.annotate import commands as annotate_commands
 from toolkit.dataset import commands as data_commands
 from toolkit.errors import NametkError
 from toolkit.evaluate import commands as evaluate_commands
@@ -83,6 +84,7 @@ _command(data_app, "generate", data_commands.generate)
 _command(data_app, "eval-set", data_commands.eval_set)
 _command(data_app, "import", data_commands.import_)
 _command(train_app, "imdetr", model_commands.imdetr)
+_command(train_app, "roles", model_commands.roles)
 _command(train_app, "matcher", matcher_commands.matcher)
 _command(app, "predict", predict_command.predict)
 _command(app, "run", trial_commands.run)
@@ -92,6 +94,12 @@ _command(logs_app, "verify", logs_commands.verify)
 _command(logs_app, "recover", logs_commands.recover)
 _command(logs_app, "import-ros2", ros2_commands.import_ros2)
 _command(app, "view", view_commands.view)
+annotate_app = typer.Typer(
+    help="Annotation in Label Studio: serve, push, pull, agreement.", no_args_is_help=True
+)
+app.add_typer(annotate_app, name="annotate")
+for _name in ("serve", "stop", "push", "pull", "agreement", "invite"):
+    _command(annotate_app, _name, getattr(annotate_commands, _name))
 report_app = typer.Typer(
     cls=report_commands.DefaultsToBuild,
     help="Reports of an evaluation (nametk report EVAL_DIR), baselines and regression checks.",

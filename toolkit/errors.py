@@ -69,3 +69,8 @@ class TrialError(NametkError):
 class BagError(NametkError):
     """A ROS 2 bag cannot be read, or cannot be imported as its mapping file says (a missing topic, no
     camera info, an unknown image encoding, depth that cannot be registered to the colour camera)."""
+
+
+class AnnotationError(NametkError):
+    """Label Studio cannot be started or reached, refuses the credentials, or sends an annotation or
+    export that cannot be read; or a local annotation folder is inconsistent."""
