@@ -40,6 +40,19 @@ def scenes() -> tuple[SceneSpec, SceneSpec]:
     return alone, table
 
 
+@pytest.fixture(scope="session")
+def default_bags(
+    tmp_path_factory: pytest.TempPathFactory, scenes: tuple[SceneSpec, SceneSpec]
+) -> dict[str, SimBagInfo]:
+    """The default RealSense-like bag (aligned 16UC1 depth, bgr8) in each storage format, written once
+    and only read by the tests that take it; each is the folder `bag` of its own directory."""
+    out = {}
+    for storage in ("mcap", "sqlite3"):
+        root = tmp_path_factory.mktemp(f"bag_{storage}")
+        out[storage] = make_bag(root, scenes, storage=storage)
+    return out
+
+
 def paper_trials(scenes: tuple[SceneSpec, SceneSpec]) -> list[SimBagTrial]:
     alone, table = scenes
     return [SimBagTrial(alone, NAMING_TEXT, duration_s=1.0), SimBagTrial(table, PLACE_TEXT, duration_s=1.2)]

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typer.testing import CliRunner
 
-from tests.ros2.conftest import make_bag, mapping_text, write_mapping
+from tests.ros2.conftest import mapping_text, write_mapping
 from toolkit.cli import app
 
 
-def test_import_ros2_writes_a_run_and_reports_the_pairing(tmp_path, scenes):
-    bag = make_bag(tmp_path, scenes, storage="sqlite3")
+def test_import_ros2_writes_a_run_and_reports_the_pairing(tmp_path, default_bags):
+    bag = default_bags["sqlite3"]
     mapping = write_mapping(tmp_path, mapping_text())
     result = CliRunner().invoke(
         app,
@@ -31,8 +31,8 @@ def test_import_ros2_writes_a_run_and_reports_the_pairing(tmp_path, scenes):
     assert verified.exit_code == 0 and "3 passed, 0 failed" in verified.output
 
 
-def test_import_ros2_names_a_missing_topic_and_exits_1(tmp_path, scenes):
-    bag = make_bag(tmp_path, scenes)
+def test_import_ros2_names_a_missing_topic_and_exits_1(tmp_path, default_bags):
+    bag = default_bags["mcap"]
     mapping = write_mapping(
         tmp_path, mapping_text().replace('joints = "/joint_states"', 'joints = "/arm/joints"')
     )

@@ -5,17 +5,17 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from tests.ros2.conftest import make_bag, mapping_text, write_mapping
+from tests.ros2.conftest import mapping_text, write_mapping
 from toolkit.cli import app
 from toolkit.ros2.importer import import_bags
 from toolkit.ros2.mapping import load_mapping
 
 
 @pytest.mark.slow  # loads the shipped models: ~25 s on loaded cores
-def test_evaluate_reports_sr_unknown_for_trials_nobody_judged(tmp_path, scenes):
+def test_evaluate_reports_sr_unknown_for_trials_nobody_judged(tmp_path, default_bags):
     import pandas as pd
 
-    bag = make_bag(tmp_path, scenes)
+    bag = default_bags["mcap"]
     import_bags([bag.path], load_mapping(write_mapping(tmp_path, mapping_text())), tmp_path / "run")
     result = CliRunner().invoke(
         app,
@@ -38,7 +38,7 @@ def test_evaluate_reports_sr_unknown_for_trials_nobody_judged(tmp_path, scenes):
     assert set(table["reason"]) == {"no ground truth"}
 
 
-def test_a_trial_without_truth_is_replayed_as_unscorable_and_counted_unknown(tmp_path, scenes):
+def test_a_trial_without_truth_is_replayed_as_unscorable_and_counted_unknown(tmp_path, default_bags):
     """The replay's per-trial rule, without loading models: no /ground_truth, so no system is consulted
     (none is given) and the metrics count the trial's SR as unknown."""
     import pandas as pd
@@ -46,7 +46,7 @@ def test_a_trial_without_truth_is_replayed_as_unscorable_and_counted_unknown(tmp
     from toolkit.evaluate.metrics import compute_metrics
     from toolkit.evaluate.replay import _replay_file
 
-    bag = make_bag(tmp_path, scenes)
+    bag = default_bags["mcap"]
     import_bags([bag.path], load_mapping(write_mapping(tmp_path, mapping_text())), tmp_path / "run")
     rows = [
         _replay_file(tmp_path / "run" / "trials" / f"bag-t00{i}.mcap", kind, None, {}, None)  # type: ignore[arg-type]
@@ -60,7 +60,7 @@ def test_a_trial_without_truth_is_replayed_as_unscorable_and_counted_unknown(tmp
     assert metrics["errors"] == []
 
 
-def test_the_report_of_a_paper_procedure_run_puts_table_ii_beside_ours(tmp_path, scenes):
+def test_the_report_of_a_paper_procedure_run_puts_table_ii_beside_ours(tmp_path, default_bags):
     import json
 
     import pandas as pd
@@ -70,7 +70,7 @@ def test_the_report_of_a_paper_procedure_run_puts_table_ii_beside_ours(tmp_path,
     from toolkit.report.build import Evaluation, build_report
     from toolkit.report.document import Heading, Table
 
-    bag = make_bag(tmp_path, scenes)
+    bag = default_bags["mcap"]
     text = mapping_text(procedure='"paper_real_robot"')
     import_bags([bag.path], load_mapping(write_mapping(tmp_path, text)), tmp_path / "run")
     rows = [

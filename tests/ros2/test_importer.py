@@ -24,8 +24,8 @@ def _left_behind(parent: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_a_bag_becomes_verified_trials_with_its_identity_and_no_truth(tmp_path, scenes, storage):
-    bag = make_bag(tmp_path, scenes, storage=storage)
+def test_a_bag_becomes_verified_trials_with_its_identity_and_no_truth(tmp_path, default_bags, storage):
+    bag = default_bags[storage]
     mapping = load_mapping(write_mapping(tmp_path, mapping_text()))
     summary = import_bags([bag.path], mapping, tmp_path / "run")
 
@@ -51,8 +51,8 @@ def test_a_bag_becomes_verified_trials_with_its_identity_and_no_truth(tmp_path, 
     assert run["bags"][0]["sha256"] == digest and run["origin"] == "ros2_bag"
 
 
-def test_the_observation_is_the_camera_image_nearest_the_instruction(tmp_path, scenes):
-    bag = make_bag(tmp_path, scenes)
+def test_the_observation_is_the_camera_image_nearest_the_instruction(tmp_path, default_bags):
+    bag = default_bags["mcap"]
     mapping = load_mapping(write_mapping(tmp_path, mapping_text()))
     import_bags([bag.path], mapping, tmp_path / "run")
     naming = open_trial(tmp_path / "run" / "trials" / "bag-t000.mcap")
@@ -125,8 +125,8 @@ def test_an_unknown_encoding_is_refused_by_name(tmp_path, scenes):
     assert _left_behind(tmp_path) == []
 
 
-def test_a_mapping_that_names_a_missing_topic_is_refused(tmp_path, scenes):
-    bag = make_bag(tmp_path, scenes)
+def test_a_mapping_that_names_a_missing_topic_is_refused(tmp_path, default_bags):
+    bag = default_bags["mcap"]
     text = mapping_text().replace(ALIGNED_DEPTH_INFO_TOPIC, "/camera/camera/depth/nowhere")
     mapping = load_mapping(write_mapping(tmp_path, text))
     with pytest.raises(BagError, match=r"\[camera\] depth_info names /camera/camera/depth/nowhere"):
@@ -149,8 +149,8 @@ def test_a_failure_midway_leaves_nothing(tmp_path, scenes):
     assert _left_behind(tmp_path) == []
 
 
-def test_an_existing_run_folder_is_never_overwritten(tmp_path, scenes):
-    bag = make_bag(tmp_path, scenes)
+def test_an_existing_run_folder_is_never_overwritten(tmp_path, default_bags):
+    bag = default_bags["mcap"]
     mapping = load_mapping(write_mapping(tmp_path, mapping_text()))
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "keep.txt").write_text("earlier work")
