@@ -51,11 +51,11 @@ def import_ros2(
             bar.update(task, completed=total)
     else:
         summary = import_bags(bags, config, out)
-    for bag in summary.bags:
-        registered = "depth registered to colour" if bag.registered else "depth already aligned to colour"
-        typer.echo(f"{bag.path} ({bag.storage}, {bag.size_bytes / 1e6:.1f} MB, sha256 {bag.sha256[:12]}...)")
-        typer.echo(f"  {len(bag.trial_ids)} trials; {registered}")
-        typer.echo(f"  {bag.pairing.line()}")
+    for done in summary.bags:
+        registered = "depth registered to colour" if done.registered else "depth already aligned to colour"
+        typer.echo(f"{done.path} ({done.storage}, {done.size_bytes / 1e6:.1f} MB, sha256 {done.sha256[:12]}...)")
+        typer.echo(f"  {len(done.trial_ids)} trials; {registered}")
+        typer.echo(f"  {done.pairing.line()}")
     mb_s = summary.bytes_read / 1e6 / summary.wall_s if summary.wall_s > 0 else float("nan")
     typer.echo(
         f"{summary.trials} trials -> {summary.run_dir} ({summary.bytes_written / 1e6:.1f} MB written, "
