@@ -53,7 +53,8 @@ def import_ros2(
         summary = import_bags(bags, config, out)
     for done in summary.bags:
         registered = "depth registered to colour" if done.registered else "depth already aligned to colour"
-        typer.echo(f"{done.path} ({done.storage}, {done.size_bytes / 1e6:.1f} MB, sha256 {done.sha256[:12]}...)")
+        size_mb = done.size_bytes / 1e6
+        typer.echo(f"{done.path} ({done.storage}, {size_mb:.1f} MB, sha256 {done.sha256[:12]}...)")
         typer.echo(f"  {len(done.trial_ids)} trials; {registered}")
         typer.echo(f"  {done.pairing.line()}")
     mb_s = summary.bytes_read / 1e6 / summary.wall_s if summary.wall_s > 0 else float("nan")
