@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import re
 import shutil
 from pathlib import Path
@@ -62,3 +63,30 @@ def test_a_folder_that_is_not_an_evaluation_is_a_clear_error(tmp_path: Path) -> 
     result = CliRunner().invoke(app, ["report", str(tmp_path)])
     assert result.exit_code == 1
     assert "not an evaluation folder" in result.output
+
+
+def test_the_failure_gallery_draws_a_failed_trial_from_its_recording(evaluated: Path, tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+    import pandas as pd
+
+    from toolkit.report.figures import GT_COLOUR
+
+    failed = tmp_path / "eval"
+    shutil.copytree(evaluated, failed)
+    table = pd.read_parquet(failed / "trials.parquet")
+    row = table.index[table["kind"] == "manipulation"][0]
+    # As a trial that found no phrases would read: failed, nothing chosen, only the truth to draw.
+    table.loc[row, ["success", "reason", "boxes"]] = [False, "wrong phrases", "{}"]
+    table.to_parquet(failed / "trials.parquet", index=False)
+    result = CliRunner().invoke(app, ["report", str(failed)])
+    assert result.exit_code == 0, result.output
+    trial_id = table.loc[row, "trial_id"]
+    picture = cv2.imread(str(failed / "figures" / f"failure_{trial_id}.png"))[..., ::-1]
+    assert picture.shape[:2] == (480, 640)
+    # The true src box is drawn in green along its edge.
+    x0, y0, x1, _ = (round(v) for v in json.loads(table.loc[row, "gt_boxes"])["src"])
+    edge = picture[y0, x0:x1].astype(int)
+    assert (np.abs(edge - np.array(GT_COLOUR)).sum(axis=1) < 30).mean() > 0.5
+    md = (failed / "report.md").read_text(encoding="utf-8")
+    assert "Failure gallery" in md and f"{trial_id} (with_naming, manipulation): wrong phrases" in md
