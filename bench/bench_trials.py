@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from toolkit.executor import WORKER_ENV
+from toolkit.executor import WORKER_ENV, SerialExecutor
 from toolkit.thread_pools import thread_pool_env
 
 # As in a run's worker processes: one-thread llvmpipe and OpenMP, shared-core thread pools.
@@ -62,7 +62,7 @@ def recording_overhead(work: Path, repeats: int) -> dict[str, Any]:
         load_pipeline(DEMO),
         conditions=dataclasses.replace(load_pipeline(DEMO).conditions, run=("without_naming",)),
     )
-    dataset = make_run_eval_set(pipeline, work, workers=1, progress=False)
+    dataset = make_run_eval_set(pipeline, work, executor=SerialExecutor(), progress=False)
     prov = provenance(pipeline, checkpoint_dirs(pipeline))
     tasks = plan_tasks(dataset, pipeline, work, "bench", prov)
     singles = [dataclasses.replace(t, trials=(spec,)) for t in tasks for spec in t.trials]

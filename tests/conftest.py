@@ -20,5 +20,7 @@ def ray_cluster() -> Iterator[object]:
         pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
     from tests.ray_cluster import ray_cluster as start
 
-    with start(cpus=2) as cluster:
+    with start(cpus=2) as cluster, pytest.MonkeyPatch.context() as patch:
+        for key, value in cluster.env.items():  # this process joins it as a driver too
+            patch.setenv(key, value)
         yield cluster

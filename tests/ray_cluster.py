@@ -36,6 +36,20 @@ class RayCluster:
     address: str
     env: dict[str, str]  # what a driver process needs in its environment to join
     temp_dir: Path
+    head_pid: int
+
+    def worker_pids(self) -> list[int]:
+        """The processes of the executors' actors (`TaskWorker`) on this cluster now."""
+        import psutil
+
+        found = []
+        for proc in psutil.Process(self.head_pid).children(recursive=True):
+            try:
+                if proc.cmdline()[:1] and proc.cmdline()[0].startswith("ray::TaskWorker"):
+                    found.append(proc.pid)
+            except psutil.Error:
+                continue  # it ended while we looked
+        return found
 
 
 def free_port() -> int:
@@ -74,7 +88,7 @@ def ray_cluster(cpus: int = 2, start_timeout_s: float = 120.0) -> Iterator[RayCl
     )
     try:
         _wait_for_port(port, head, start_timeout_s, temp_dir / "head.log")
-        yield RayCluster(address=f"127.0.0.1:{port}", env=env, temp_dir=temp_dir)
+        yield RayCluster(address=f"127.0.0.1:{port}", env=env, temp_dir=temp_dir, head_pid=head.pid)
     finally:
         _stop(head)
         log.close()

@@ -34,10 +34,7 @@ def cluster_driver(ray_cluster: RayCluster) -> Iterator[RayCluster]:
 
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     ray.cloudpickle.register_pickle_by_value(sys.modules["tests.test_executor"])
-    with pytest.MonkeyPatch.context() as patch:
-        for key, value in ray_cluster.env.items():
-            patch.setenv(key, value)
-        yield ray_cluster
+    yield ray_cluster
     ray.cloudpickle.unregister_pickle_by_value(sys.modules["tests.test_executor"])
     ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
 

@@ -7,7 +7,9 @@ from typing import Annotated
 
 import typer
 
-_WORKERS_HELP = "worker processes (1 = run in this process; default: one per core)"
+from toolkit.executor_options import ExecutorOption, RayAddressOption, WorkerOutputOption, chosen_backend
+
+_WORKERS_HELP = "workers (1 = run in this process; default: one per core, or per CPU of the Ray cluster)"
 
 
 def generate(
@@ -27,22 +29,28 @@ def generate(
         ),
     ] = None,
     workers: Annotated[int | None, typer.Option("--workers", help=_WORKERS_HELP)] = None,
+    executor: ExecutorOption = None,
+    ray_address: RayAddressOption = None,
+    worker_output: WorkerOutputOption = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Generate a training dataset: rendered scenes and their generated instructions.
 
-    Re-running the same command after an interruption resumes it.
+    Re-running the same command after an interruption resumes it (with any executor).
 
     Example: nametk data generate --scenes 20 --per-scene 25 --out data/train --seed 0 --workers 2
     """
-    from toolkit.dataset.config import DatagenConfig, load_datagen_config
+    from toolkit.dataset.config import DatagenConfig, DatagenRun, load_datagen_file
     from toolkit.dataset.generate import generate_dataset, with_overrides
+    from toolkit.dataset.staging import staged_if
     from toolkit.executor import make_executor
 
-    base = load_datagen_config(config) if config is not None else DatagenConfig()
+    base, run = load_datagen_file(config) if config is not None else (DatagenConfig(), DatagenRun())
     chosen = with_overrides(base, scenes=scenes, per_scene=per_scene, seed=seed, views=views)
-    with make_executor(workers) as executor:
-        manifest = generate_dataset(chosen, out, executor=executor, progress=progress)
+    backend = chosen_backend(executor, ray_address, default=run.backend)
+    pool = make_executor(workers or run.workers or None, backend)
+    with staged_if(pool, worker_output or run.worker_output) as runner:
+        manifest = generate_dataset(chosen, out, executor=runner, progress=progress)
     counts = manifest.counts
     typer.echo(
         f"{out}: {counts.get('scenes', 0)} scenes, {counts.get('instructions', 0)} instructions "
@@ -56,6 +64,9 @@ def eval_set(
     scenes: Annotated[int, typer.Option("--scenes", help="table scenes of 6-8 objects")] = 20,
     per_scene: Annotated[int, typer.Option("--per-scene", help="pick-and-place instructions per scene")] = 15,
     workers: Annotated[int | None, typer.Option("--workers", help=_WORKERS_HELP)] = None,
+    executor: ExecutorOption = None,
+    ray_address: RayAddressOption = None,
+    worker_output: WorkerOutputOption = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Make the paper's evaluation set: both conditions (without / with naming) and the naming scenes.
@@ -63,11 +74,13 @@ def eval_set(
     Example: nametk data eval-set --out data/eval --seed 0
     """
     from toolkit.dataset.eval_set import make_eval_set
+    from toolkit.dataset.staging import staged_if
     from toolkit.executor import make_executor
 
-    with make_executor(workers) as executor:
+    pool = make_executor(workers, chosen_backend(executor, ray_address))
+    with staged_if(pool, worker_output or "") as runner:
         manifest = make_eval_set(
-            out, seed=seed, scenes=scenes, per_scene=per_scene, executor=executor, progress=progress
+            out, seed=seed, scenes=scenes, per_scene=per_scene, executor=runner, progress=progress
         )
     for condition, cell in sorted(manifest.counts.get("by_condition", {}).items()):
         typer.echo(

@@ -3,7 +3,10 @@
 `pipelines/datagen.toml` holds the paper's scale (Appendix A: 10,000 scenes
 of 1-10 objects, 4 views, 25 instructions each). Its top-level keys are the
 fields of `DatagenConfig`; an optional `[generator]` table holds keyword
-arguments of `toolkit.language.generator.GeneratorConfig`.
+arguments of `toolkit.language.generator.GeneratorConfig`, and an optional
+`[run]` table (`DatagenRun`) says how to run it: workers, executor, Ray
+address, worker output. `[run]` is not part of what the dataset is, so a
+dataset resumes under another executor.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit.errors import ConfigError
+from toolkit.executor import Backend
 from toolkit.sim.cameras import VIEW_NAMES
 from toolkit.tables import record_from_table
 
@@ -97,12 +101,43 @@ def _positive(config: DatagenConfig, *names: str) -> None:
             raise ConfigError(f"{name} must be at least 1, got {value}")
 
 
-def load_datagen_config(path: Path) -> DatagenConfig:
-    """Read a datagen TOML file; ConfigError names the file and the problem."""
+@dataclass(frozen=True)
+class DatagenRun:
+    """A datagen file's `[run]` table; the command line's options override each key.
+
+    workers: 0 = one per core (or per CPU of the Ray cluster). worker_output: an fsspec URL where
+    workers that do not share the output folder's file system put their scenes ("" = they write
+    into the output folder).
+    """
+
+    workers: int = 0
+    executor: str = "process"
+    ray_address: str = ""
+    worker_output: str = ""
+
+    def __post_init__(self) -> None:
+        if self.workers < 0:
+            raise ConfigError(f"workers must be non-negative (0: one per core), got {self.workers}")
+        Backend(self.executor, self.ray_address)  # raises ConfigError for a bad pair
+
+    @property
+    def backend(self) -> Backend:
+        return Backend(self.executor, self.ray_address)
+
+
+def load_datagen_file(path: Path) -> tuple[DatagenConfig, DatagenRun]:
+    """Read a datagen TOML file: what to make and how to run it; ConfigError names the file and the
+    problem."""
     try:
         raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"cannot read config {path}: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path} is not valid TOML: {exc}") from exc
-    return DatagenConfig.from_dict(raw, source=str(path))
+    run = record_from_table(DatagenRun, raw.pop("run", {}), where=f"{path} [run]")
+    return DatagenConfig.from_dict(raw, source=str(path)), run
+
+
+def load_datagen_config(path: Path) -> DatagenConfig:
+    """What a datagen TOML file makes (its `[run]` table checked, then left out)."""
+    return load_datagen_file(path)[0]

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from toolkit.executor_options import ExecutorOption, RayAddressOption, chosen_backend
+
 
 def evaluate(
     run_dir: Annotated[Path, typer.Argument(help="run folder written by `nametk run`")],
@@ -21,7 +23,9 @@ def evaluate(
     resim: Annotated[
         bool, typer.Option(help="re-simulate trials whose new targets differ from the recorded")
     ] = False,
-    workers: Annotated[int, typer.Option(help="worker processes")] = 2,
+    workers: Annotated[int, typer.Option(help="workers")] = 2,
+    executor: ExecutorOption = None,
+    ray_address: RayAddressOption = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Replay a run's recorded trials through I-MDETR and the matcher and write the paper's metrics.
@@ -49,7 +53,10 @@ def evaluate(
         resim=resim,
     )
     target = out or run_dir / "eval"
-    table, metrics = evaluate_run(run_dir, target, config, workers=workers, progress=progress)
+    backend = chosen_backend(executor, ray_address)
+    table, metrics = evaluate_run(
+        run_dir, target, config, workers=workers, backend=backend, progress=progress
+    )
     typer.echo("\n".join(summary_lines(metrics)))
     errors = metrics["errors"]
     typer.echo(

@@ -24,6 +24,7 @@ import pandas as pd
 from toolkit.errors import TrialError
 from toolkit.evaluate.metrics import compute_metrics
 from toolkit.evaluate.replay import ReplayConfig, ReplayTask, replay_task
+from toolkit.executor import Backend
 
 EVAL_TABLE = "trials.parquet"
 METRICS_FILE = "metrics.json"
@@ -53,7 +54,13 @@ def _order(value: object) -> object:
 
 
 def evaluate_run(
-    run_dir: Path, out_dir: Path, config: ReplayConfig, *, workers: int | None = None, progress: bool = True
+    run_dir: Path,
+    out_dir: Path,
+    config: ReplayConfig,
+    *,
+    workers: int | None = None,
+    backend: Backend | None = None,
+    progress: bool = True,
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Replay `run_dir` under `config`, write EVAL_DIR's table and metrics; returns both."""
     from toolkit.executor import make_executor
@@ -64,7 +71,7 @@ def evaluate_run(
     if not tasks:
         raise TrialError(f"{run_dir} has no finished trials to evaluate")
     rows: list[dict[str, Any]] = []
-    with make_executor(workers) as executor:
+    with make_executor(workers, backend) as executor:
         if progress:
             with progress_bar() as bar:
                 job = bar.add_task("replayed trials", total=sum(len(t.files) for t in tasks))

@@ -7,13 +7,17 @@ from typing import Annotated
 
 import typer
 
+from toolkit.executor_options import ExecutorOption, RayAddressOption, chosen_backend
+
 
 def run(
     pipeline: Annotated[Path, typer.Argument(help="pipeline file (TOML), e.g. pipelines/demo.toml")],
     out: Annotated[Path, typer.Option("--out", help="run folder (created; an existing one is resumed)")],
     workers: Annotated[
-        int | None, typer.Option(help="worker processes (default: the pipeline's [run] workers)")
+        int | None, typer.Option(help="workers (default: the pipeline's [run] workers)")
     ] = None,
+    executor: ExecutorOption = None,
+    ray_address: RayAddressOption = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Run a pipeline's trials and record each one into MCAP (`RUN/trials/<trial>.mcap`, `trials.parquet`).
@@ -29,7 +33,9 @@ def run(
     from toolkit.trials.pipeline import load_pipeline
     from toolkit.trials.run import run_pipeline
 
-    summary = run_pipeline(load_pipeline(pipeline), out, workers=workers, progress=progress)
+    loaded = load_pipeline(pipeline)
+    backend = chosen_backend(executor, ray_address, default=loaded.run.backend)
+    summary = run_pipeline(loaded, out, workers=workers, backend=backend, progress=progress)
     typer.echo(summary_text(summary.run_dir))
     typer.echo(
         f"{summary.finished}/{summary.planned} trials finished ({summary.skipped} before this call) "

@@ -17,6 +17,9 @@ A pipeline file is TOML with these tables (every key optional unless said;
     [recording]     enabled = true, execution_hz = 5.0, execution_width = 320,
                     execution_height = 240, jpeg_quality = 90
     [run]           seed = 0, workers = 2
+                    executor = "process" | "ray"     the executor (`nametk run --executor` overrides it)
+                    ray_address = ""                 with ray: the cluster's head HOST:PORT ("" starts
+                                                     a local Ray)
 
 Relative paths are relative to the working directory. Every problem is a
 `ConfigError` that names the file, the table and the key, raised before any
@@ -32,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit.errors import ConfigError
+from toolkit.executor import Backend
 from toolkit.tables import record_from_table
 
 CONDITIONS = ("without_naming", "with_naming")
@@ -120,10 +124,17 @@ class Recording:
 class RunSettings:
     seed: int = 0
     workers: int = 2
+    executor: str = "process"
+    ray_address: str = ""
 
     def __post_init__(self) -> None:
         if self.workers < 1:
             raise ConfigError(f"workers must be at least 1, got {self.workers}")
+        Backend(self.executor, self.ray_address)  # raises ConfigError for a bad pair
+
+    @property
+    def backend(self) -> Backend:
+        return Backend(self.executor, self.ray_address)
 
 
 @dataclass(frozen=True)
