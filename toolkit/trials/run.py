@@ -149,10 +149,14 @@ def open_eval_set(pipeline: Pipeline) -> Dataset | None:
         raise TrialError(
             f"{pipeline.source} [eval_set] path: unknown eval set {source.path!r}: {exc}"
         ) from exc
-    if dataset.manifest.kind != "eval":
+    # Instructions people wrote (`nametk data import`, e.g. collected in Label Studio) are an eval set
+    # too when their rows carry a condition.
+    imported_eval = dataset.manifest.kind == "imported" and any(r["condition"] for r in dataset.iter_rows())
+    if dataset.manifest.kind != "eval" and not imported_eval:
         raise TrialError(
-            f"{pipeline.source} [eval_set] path: {source.path} is a {dataset.manifest.kind!r} dataset, "
-            f"not an eval set (make one with `nametk data eval-set`)"
+            f"{pipeline.source} [eval_set] path: {source.path} is a {dataset.manifest.kind!r} dataset "
+            f"without conditions, not an eval set (make one with `nametk data eval-set`, or import rows "
+            f"with a condition)"
         )
     return dataset
 
