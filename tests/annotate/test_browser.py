@@ -124,9 +124,11 @@ def test_a_phrase_selected_in_the_browser_comes_back_at_its_python_offsets(
           const walker = document.createTreeWalker(root, NodeFilter.SHOW_TEXT);
           let node; while ((node = walker.nextNode())) { if (node.data.includes(phrase)) break; }
           const at = node.data.indexOf(phrase);
-          const range = document.createRange(); range.setStart(node, at); range.setEnd(node, at + phrase.length);
+          const range = document.createRange();
+          range.setStart(node, at); range.setEnd(node, at + phrase.length);
           const rects = range.getClientRects();
-          return {x0: rects[0].left, x1: rects[rects.length - 1].right, y: rects[0].top + rects[0].height / 2};
+          const mid = rects[0].top + rects[0].height / 2;
+          return {x0: rects[0].left, x1: rects[rects.length - 1].right, y: mid};
         }""",
         dst,
     )

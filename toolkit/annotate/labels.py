@@ -11,8 +11,7 @@ falling back to the next where the main one did not label a trial. The others re
 and the phrases (when the person marked any) come from the label; each drawn target box (src,
 dst, object_to_be_named) becomes the intended object's box in the instruction's view. A drawn box
 is the object of the simulator whose visible box it overlaps best with IoU > 0.5 (its box is then
-replaced by the drawn one); a box over no known object becomes an object of its own, so a trial
-from a real robot, with no simulator truth at all, is judged by the drawn boxes alone.
+replaced by the drawn one); a box over no known object becomes an object of its own.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ import dataclasses
 import logging
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 from toolkit.annotate.pull import default_out
 from toolkit.annotate.schema import LabeledBox, ReviewLabel
@@ -32,12 +31,14 @@ from toolkit.errors import AnnotationError
 from toolkit.evaluate.grounding import IOU_THRESHOLD
 
 if TYPE_CHECKING:
+    from toolkit.evaluate.replay import ReplayConfig
     from toolkit.sim.render import ViewTruth
     from toolkit.trials.records import TrialSpec
 
 log = logging.getLogger(__name__)
 
 GT_PREFIX = "annotation:"
+_C = TypeVar("_C", bound="ReplayConfig")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,3 +174,21 @@ def _span(
         "object_index": index,
         "candidates": [],
     }
+
+
+def with_annotations(config: _C, run_dir: Path) -> _C:
+    """`config` (a ReplayConfig) with the review folder that judges `run_dir`: the one it names
+    (checked to belong to the run), else the default folder when it exists and belongs to it."""
+    if config.annotations_dir:
+        load_annotations(run_dir, Path(config.annotations_dir))
+        return config
+    folder = default_annotations_dir(run_dir)
+    if folder.is_dir() and load_annotations(run_dir):
+        return dataclasses.replace(config, annotations_dir=str(folder.resolve()))
+    return config
+
+
+def people_count(gt_sources: list[str], folder: str) -> dict[str, object]:
+    """What metrics.json says of the annotations: how many trials people's labels judged, by whom."""
+    by = Counter(s[len(GT_PREFIX) :] for s in gt_sources if str(s).startswith(GT_PREFIX))
+    return {"trials": sum(by.values()), "by_annotator": dict(sorted(by.items())), "folder": folder}

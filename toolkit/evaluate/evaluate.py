@@ -21,6 +21,7 @@ from typing import Any
 
 import pandas as pd
 
+from toolkit.annotate.labels import people_count, with_annotations
 from toolkit.errors import TrialError
 from toolkit.evaluate.metrics import compute_metrics
 from toolkit.evaluate.replay import ReplayConfig, ReplayTask, replay_task
@@ -67,6 +68,7 @@ def evaluate_run(
     from toolkit.progress import progress_bar
 
     t0 = time.perf_counter()
+    config = with_annotations(config, Path(run_dir))  # people's labels judge the trials they cover
     tasks = plan_replay(Path(run_dir), config)
     if not tasks:
         raise TrialError(f"{run_dir} has no finished trials to evaluate")
@@ -85,6 +87,7 @@ def evaluate_run(
     metrics = compute_metrics(table)
     metrics["scored"] = _scored_facts(config)
     metrics["run"] = _run_facts(Path(run_dir))
+    metrics["annotated_by_people"] = people_count(list(table.get("gt_source", [])), config.annotations_dir)
     metrics["wall_s"] = round(time.perf_counter() - t0, 2)
     out_dir.mkdir(parents=True, exist_ok=True)
     table.to_parquet(out_dir / EVAL_TABLE, index=False)

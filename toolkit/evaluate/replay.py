@@ -39,6 +39,7 @@ from toolkit.evaluate.grounding import IOU_THRESHOLD
 from toolkit.sim.render import ObjectBox, ViewTruth
 
 if TYPE_CHECKING:
+    from toolkit.annotate.labels import TrialAnnotation
     from toolkit.model.records import Prediction
     from toolkit.recording.reader import TrialLog
     from toolkit.trials.records import TrialOutcome, TrialSpec
@@ -60,6 +61,8 @@ class ReplayConfig:
     match_rule: str = "most_matched"
     phrase_grammar: bool = True
     resim: bool = False
+    # A review folder of `nametk annotate pull` ("": none): its labels judge the trials it covers.
+    annotations_dir: str = ""
 
 
 @dataclass(frozen=True)
@@ -79,12 +82,15 @@ class ReplayTask:
 
 def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     """Replay a scene's trials in order (worker side): one row per trial, errors per file."""
+    from toolkit.annotate.labels import load_annotations
     from toolkit.matcher.matching import FewShotMatcher
     from toolkit.matcher.memory import ObjectMemory
     from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
     imdetr, embedder = _models(task.config.imdetr_dir, task.config.matcher_dir, task.config.phrase_grammar)
+    folder = task.config.annotations_dir
+    annotations = load_annotations(Path(task.run_dir), Path(folder)) if folder else {}
     with ObjectMemory(":memory:") as memory:
         matcher = FewShotMatcher(embedder, memory) if task.condition == "with_naming" else None
         system = System(imdetr, matcher, match_rule=task.config.match_rule)
@@ -92,7 +98,9 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
         rows = []
         for trial_id, kind, file in task.files:
             try:
-                row = _replay_file(Path(task.run_dir) / file, kind, system, named, task.config)
+                row = _replay_file(
+                    Path(task.run_dir) / file, kind, system, named, task.config, annotations.get(trial_id)
+                )
             except NametkError as exc:
                 row = {
                     "trial_id": trial_id,
@@ -107,7 +115,12 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
 
 
 def _replay_file(
-    path: Path, kind: str, system: System, named: dict[int, bool], config: ReplayConfig
+    path: Path,
+    kind: str,
+    system: System,
+    named: dict[int, bool],
+    config: ReplayConfig,
+    annotation: TrialAnnotation | None = None,
 ) -> dict[str, Any]:
     from toolkit.recording.reader import open_trial
 
@@ -116,6 +129,10 @@ def _replay_file(
         return _unscorable_row(trial, kind, path)
     spec = _spec_of(trial, path)
     truths = _truths(trial)
+    if annotation is not None:  # a person's label judges the trial (toolkit/annotate/labels.py)
+        from toolkit.annotate.labels import annotated
+
+        spec, truths = annotated(spec, truths, annotation)
     if kind == "naming":
         outcome, boxes = _replay_naming(trial, spec, system, truths, config)
         shows = trial.metadata.get("shows_index") or spec.instruction.get("meta", {}).get("shows_index")
@@ -150,7 +167,7 @@ def _replay_file(
         "recorded_reason": recorded["reason"],
         "boxes": json.dumps(boxes),
         "gt_boxes": json.dumps(_true_boxes(spec, truths)),
-        "gt_source": GT_SOURCE,
+        "gt_source": GT_SOURCE if annotation is None else annotation.gt_source,
         "status": "evaluated",
         "error": "",
         "file": str(path),
@@ -307,7 +324,11 @@ def _replay_manipulation(
     if not acts(plan, instruction):
         judged = {r: target_payload(t, _covered_by_box(t, seen, truth)) for r, t in targets.items()}
         return judge_manipulation(instruction, plan, judged, truth, None, naming_ok), None
-    same = bool(recorded.get("executed")) and all(
+    # The recorded physics judged the pair it was given; an annotation may name another pair.
+    episode = (recorded.get("details") or {}).get("episode") or {}
+    pair = (instruction.src_index, instruction.dst_index)
+    same_pair = (episode.get("src_index"), episode.get("dst_index")) == pair
+    same = bool(recorded.get("executed")) and same_pair and all(
         rec_targets.get(r) and rec_targets[r]["proposal_index"] == t.proposal_index  # type: ignore[union-attr]
         for r, t in targets.items()
     )
