@@ -1,0 +1,71 @@
+"""The schema's records round-trip, reject what is malformed, and match annotations/SCHEMA.md."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from toolkit.annotate.configs import ANNOTATIONS_DIR
+from toolkit.annotate.schema import CollectedLabel, LabeledBox, LabeledSpan, ReviewLabel, Revision
+from toolkit.errors import AnnotationError
+
+TEXT = "put 🦔 Ёжик on the 杯子"
+
+
+def _label() -> ReviewLabel:
+    return ReviewLabel(
+        TEXT,
+        "front",
+        (640, 480),
+        "pick-and-place",
+        "multiple_candidates",
+        (LabeledSpan(4, 10, "🦔 Ёжик", "src", 0),),
+        (LabeledBox("src", (1.0, 2.0, 30.5, 40.25)), LabeledBox("candidate", (50, 50, 60, 70))),
+    )
+
+
+def test_revisions_round_trip_through_their_dicts() -> None:
+    rev = Revision("t1", "ana@example.org", 1, "review", _label(), {"annotation": 3})
+    assert Revision.from_dict(rev.to_dict()) == rev
+    assert rev.to_dict()["label"]["target_guessed"] is True
+    collected = Revision(
+        "s#0", "ben", 2, "collection", CollectedLabel("put it there", "left", (640, 480)), {}
+    )
+    assert Revision.from_dict(collected.to_dict()) == collected
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"instruction_class": "dance"}, "unknown instruction class"),
+        ({"spans": (LabeledSpan(4, 9, "🦔 Ёжик", "src"),)}, "does not match the text"),
+        ({"spans": (LabeledSpan(4, 10, "🦔 Ёжик", "src", 5),)}, "refers to box 5"),
+        ({"boxes": (LabeledBox("src", (0, 0, 1, 1)), LabeledBox("src", (2, 2, 3, 3)))}, "more than one src"),
+    ],
+)
+def test_malformed_labels_are_refused(change: dict[str, object], message: str) -> None:
+    with pytest.raises(AnnotationError, match=message):
+        dataclasses.replace(_label(), **change)  # type: ignore[arg-type]
+
+
+def test_an_inverted_box_and_a_newer_schema_are_refused() -> None:
+    with pytest.raises(AnnotationError, match="x1 > x0"):
+        LabeledBox("dst", (10, 10, 5, 20))
+    raw = Revision("t1", "a", 1, "review", _label()).to_dict()
+    with pytest.raises(AnnotationError, match="schema version 2"):
+        Revision.from_dict({**raw, "schema_version": 2})
+
+
+def test_the_schema_document_names_every_field() -> None:
+    doc = (ANNOTATIONS_DIR / "SCHEMA.md").read_text(encoding="utf-8")
+    keys = set(_label().to_dict()) | set(Revision("t", "a", 1, "review", _label()).to_dict())
+    keys |= set(CollectedLabel("x", "left", (1, 1)).to_dict()) | {
+        "start",
+        "end",
+        "entity_type",
+        "box",
+        "label",
+    }
+    missing = [k for k in sorted(keys) if f"`{k}`" not in doc]
+    assert not missing, f"annotations/SCHEMA.md does not document {missing}"
