@@ -123,18 +123,22 @@ def model_load_s() -> float:
     return round(time.perf_counter() - t0, 2)
 
 
-def projection(cost: dict[str, float], load_s: float, dispatch_per_s: float) -> dict[str, Any]:
-    """Hours on 1, 8 and 64 nodes of 16 cores (one worker per core), from the costs measured here."""
+def projection(
+    cost: dict[str, float], start_s: float, load_s: float, dispatch_per_s: float
+) -> dict[str, Any]:
+    """Hours on 1, 8 and 64 nodes of 16 cores (one worker per core), from the costs measured here:
+    datagen pays Ray's start and the workers' warm-up (`start_s`) once, the protocol also each
+    worker's model loading (`load_s`, in parallel on every worker)."""
     cores = 16
     rows = []
     for nodes in (1, 8, 64):
         workers = nodes * cores
         scene_rate = workers / cost["cpu_s_median"]  # scenes/s the workers can make
-        data_h = (10_000 / scene_rate + load_s) / 3600
+        data_h = (10_000 / scene_rate + start_s) / 3600
         per_task_min = PROTOCOL["worker_minutes"] / PROTOCOL["tasks"]
         rounds = math.ceil(PROTOCOL["tasks"] / workers)
         longest_min = 15 * PROTOCOL["manipulation_median_s"] / 60  # a table scene's 15 pick-and-places
-        protocol_h = (max(rounds * per_task_min, longest_min) * 60 + load_s) / 3600
+        protocol_h = (max(rounds * per_task_min, longest_min) * 60 + start_s + load_s) / 3600
         rows.append(
             {
                 "nodes": nodes,
@@ -183,6 +187,7 @@ def main() -> None:
         for r in range(args.rounds)
     ]
     ray_dispatch = statistics.median(x["empty_tasks_per_s"] for x in rows if x["executor"] == "ray")
+    ray_start = statistics.median(x["start_and_warm_up_s"] for x in rows if x["executor"] == "ray")
     cpu = {
         f"{n}_{w}": statistics.median(
             x["worker_cpu_s_per_task"] for x in rows if (x["executor"], x["workers"]) == (n, w)
@@ -201,13 +206,17 @@ def main() -> None:
         "target": "ray >= 0.9 x process at 2 workers",
         "median_worker_cpu_s_per_task": cpu,
         "worker_cpu_per_task_ray_over_process_2_workers": round(cpu["ray_2"] / cpu["process_2"], 3),
+        "median_start_and_warm_up_s": {
+            n: statistics.median(x["start_and_warm_up_s"] for x in rows if x["executor"] == n)
+            for n in ("process", "ray")
+        },
         "median_empty_tasks_per_s": {
             n: statistics.median(x["empty_tasks_per_s"] for x in rows if x["executor"] == n)
             for n in ("process", "ray")
         },
         "scene_cost": cost,
         "model_load_s": load_s,
-        "projection": projection(cost, load_s, ray_dispatch),
+        "projection": projection(cost, ray_start, load_s, ray_dispatch),
         "rows": rows,
         "note": "the 2 cores were shared with a 2-worker trial run and other jobs throughout (load average "
         "about 9), so tasks/s depends on the CPU share each configuration got from the scheduler; CPU "
