@@ -115,3 +115,90 @@ def test_a_sliver_of_a_proposal_does_not_stop_the_name_look_up(
     assert len(seen.proposals) - 1 not in plan.src.candidates
     recorded = log.json_messages("/trial/outcome")[0]["details"]["targets"]["src"]
     assert plan.src.proposal_index == recorded["proposal_index"]
+
+
+def _rewrite(path: Path, *, drop_topic: str | None = None, schema_version: str | None = None) -> None:
+    """Write the recording again through the mcap library, without a topic or with another schema_version
+    (as another tool, or a newer toolkit, could have written it)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        messages = [(c, m) for _, c, m in reader.iter_messages() if c.topic != drop_topic]
+        metadata = list(reader.iter_metadata())
+        attachments = list(reader.iter_attachments())
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="test")
+        schemas = summary.schemas.items()
+        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in schemas}
+        channel_ids = {
+            c.id: writer.register_channel(
+                c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata
+            )
+            for c in summary.channels.values()
+            if c.topic != drop_topic
+        }
+        for channel, message in messages:
+            writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time)
+        for m in metadata:
+            data = dict(m.metadata)
+            if m.name == "trial" and schema_version is not None:
+                data["schema_version"] = schema_version
+            writer.add_metadata(m.name, data)
+        for a in attachments:
+            writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        writer.finish()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"drop_topic": "/ground_truth"}, "has no /ground_truth message"),
+        ({"drop_topic": "/trial/outcome"}, "/trial/outcome"),
+        ({"schema_version": "2"}, "trial schema version 2; this toolkit reads up to 1"),
+    ],
+)
+def test_a_recording_missing_a_topic_or_of_a_newer_schema_is_an_error_for_that_file_only(
+    run_copy: Path, change: dict[str, str], message: str
+) -> None:
+    _rewrite(run_copy / "trials" / "t0-w00.mcap", **change)
+    table, metrics = evaluate_run(run_copy, run_copy / "eval", _config(), workers=1, progress=False)
+    statuses = dict(zip(table["trial_id"], table["status"], strict=True))
+    assert statuses == {"t0-name-cola_can": "evaluated", "t0-w00": "error"}
+    (error,) = metrics["errors"]
+    assert "t0-w00.mcap" in error["error"] and message in error["error"]
+
+
+def test_an_ablation_evaluates_each_variant_into_one_table(run_copy: Path) -> None:
+    import json
+
+    config = _config()
+    out = run_copy / "ablation"
+    result = CliRunner().invoke(app, [
+        "evaluate", str(run_copy), "--ablation", "matcher", "--out", str(out), "--workers", "1",
+        "--no-progress", "--imdetr", config.imdetr_dir, "--matcher", config.matcher_dir,
+    ])
+    assert result.exit_code == 0, result.output
+    table = json.loads((out / "ablation.json").read_text(encoding="utf-8"))
+    assert [r["variant"] for r in table["rows"]] == ["ArcFace + SVM", "frozen EfficientNet-Lite0"]
+    assert all(r["condition"] == "with_naming" for r in table["rows"])
+    assert table["rows"][1]["paired_vs_first"]["n"] == 1  # the one manipulation, paired across variants
+    for variant in table["variants"]:
+        metrics = json.loads((out / variant["folder"] / "metrics.json").read_text(encoding="utf-8"))
+        assert metrics["usable"] == 2
+    frozen = json.loads((out / "frozen_efficientnet_lite0" / "metrics.json").read_text(encoding="utf-8"))
+    assert frozen["scored"]["checkpoints"]["matcher"] == "efficientnet-baseline"
+    assert "| frozen EfficientNet-Lite0 | with_naming |" in (out / "ablation.md").read_text(encoding="utf-8")
+
+
+def test_an_unknown_ablation_is_refused_by_name(run_copy: Path) -> None:
+    config = _config()
+    result = CliRunner().invoke(app, [
+        "evaluate", str(run_copy), "--ablation", "colour", "--imdetr", config.imdetr_dir,
+        "--matcher", config.matcher_dir,
+    ])
+    assert result.exit_code == 1 and "unknown ablation 'colour'" in result.output

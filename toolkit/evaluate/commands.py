@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from toolkit.executor_options import ExecutorOption, RayAddressOption, chosen_backend
+
+if TYPE_CHECKING:
+    from toolkit.evaluate.replay import ReplayConfig
+    from toolkit.executor import Backend
 
 
 def evaluate(
@@ -23,6 +27,15 @@ def evaluate(
     resim: Annotated[
         bool, typer.Option(help="re-simulate trials whose new targets differ from the recorded")
     ] = False,
+    ablation: Annotated[
+        str | None,
+        typer.Option(
+            help="evaluate variants into one table: naming, views, matcher, match_rule, grammar, checkpoint"
+        ),
+    ] = None,
+    against: Annotated[
+        Path | None, typer.Option(help="with --ablation checkpoint: I-MDETR checkpoint B")
+    ] = None,
     workers: Annotated[int, typer.Option(help="workers")] = 2,
     executor: ExecutorOption = None,
     ray_address: RayAddressOption = None,
@@ -34,9 +47,14 @@ def evaluate(
     process and ambiguity, with n, k and 95% intervals; with vs without naming paired). Exits 1 when a
     recording could not be evaluated (the others are).
 
+    With --ablation, each variant is evaluated into OUT/<variant>/ and OUT/ablation.md holds the table
+    (SR with intervals per variant and condition, paired differences against the first variant).
+
     Example:
 
         nametk evaluate runs/demo --out runs/demo/eval --workers 2
+
+        nametk evaluate runs/demo --ablation views --out runs/demo/ablation-views
     """
     from toolkit.errors import TrialError
     from toolkit.evaluate.evaluate import evaluate_run
@@ -52,8 +70,12 @@ def evaluate(
         views=views,
         resim=resim,
     )
-    target = out or run_dir / "eval"
     backend = chosen_backend(executor, ray_address)
+    if ablation is not None:
+        _ablation(run_dir, out or run_dir / f"ablation-{ablation}", ablation, config, against, workers,
+                  backend, progress)
+        return
+    target = out or run_dir / "eval"
     table, metrics = evaluate_run(
         run_dir, target, config, workers=workers, backend=backend, progress=progress
     )
@@ -66,6 +88,18 @@ def evaluate(
         for e in errors:
             typer.secho(f"error: {e['error']}", err=True, fg=typer.colors.RED)
         raise typer.Exit(code=1)
+
+
+def _ablation(
+    run_dir: Path, out: Path, ablation: str, config: ReplayConfig, against: Path | None, workers: int,
+    backend: Backend, progress: bool,
+) -> None:
+    from toolkit.evaluate.ablation import run_ablation
+
+    result = run_ablation(run_dir, out, ablation, config, against=against, workers=workers, backend=backend,
+                          progress=progress)
+    typer.echo((out / "ablation.md").read_text(encoding="utf-8"))
+    typer.echo(f"{len(result['variants'])} variants -> {out}")
 
 
 def _run_checkpoints(run_dir: Path) -> dict[str, str]:

@@ -31,14 +31,19 @@ EVAL_TABLE = "trials.parquet"
 METRICS_FILE = "metrics.json"
 
 
-def plan_replay(run_dir: Path, config: ReplayConfig) -> list[ReplayTask]:
-    """The run's finished trials grouped as they ran: per table scene and condition, naming first."""
+def plan_replay(
+    run_dir: Path, config: ReplayConfig, conditions: tuple[str, ...] | None = None
+) -> list[ReplayTask]:
+    """The run's finished trials grouped as they ran: per table scene and condition, naming first
+    (only the given conditions, when some are)."""
     from toolkit.trials.index import INDEX_FILE, read_index
 
     if not (run_dir / INDEX_FILE).is_file():
         raise TrialError(f"{run_dir} is not a run folder (no {INDEX_FILE}; make one with `nametk run`)")
     index = read_index(run_dir)
     finished = index[index["status"] == "finished"]
+    if conditions is not None:
+        finished = finished[finished["condition"].isin(conditions)]
     groups: dict[tuple[str, str], list[tuple[str, str, str]]] = defaultdict(list)
     for row in finished.sort_values(["kind", "trial_id"], key=lambda c: c.map(_order)).itertuples():
         groups[(str(row.table_scene_id), str(row.condition))].append(
@@ -62,14 +67,16 @@ def evaluate_run(
     workers: int | None = None,
     backend: Backend | None = None,
     progress: bool = True,
+    conditions: tuple[str, ...] | None = None,
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Replay `run_dir` under `config`, write EVAL_DIR's table and metrics; returns both."""
+    """Replay `run_dir` under `config` (its trials of `conditions`, default all), write EVAL_DIR's
+    table and metrics; returns both."""
     from toolkit.executor import make_executor
     from toolkit.progress import progress_bar
 
     t0 = time.perf_counter()
     config = with_annotations(config, Path(run_dir))  # people's labels judge the trials they cover
-    tasks = plan_replay(Path(run_dir), config)
+    tasks = plan_replay(Path(run_dir), config, conditions)
     if not tasks:
         raise TrialError(f"{run_dir} has no finished trials to evaluate")
     rows: list[dict[str, Any]] = []
@@ -104,8 +111,8 @@ def _scored_facts(config: ReplayConfig) -> dict[str, Any]:
     return {
         **asdict(config),
         "checkpoints": {
-            "imdetr": checkpoint_sha256(Path(config.imdetr_dir)),
-            "matcher": checkpoint_sha256(Path(config.matcher_dir)),
+            model: checkpoint_sha256(Path(folder)) if Path(folder).is_dir() else folder
+            for model, folder in (("imdetr", config.imdetr_dir), ("matcher", config.matcher_dir))
         },
         "git_commit": git_commit(),
     }

@@ -126,7 +126,11 @@ def _replay_file(
 
     trial = open_trial(path)
     if "/ground_truth" not in trial.topic_counts():
-        return _unscorable_row(trial, kind, path)
+        # A trial that says it has no simulator truth (imported: `gt_source` in its metadata) is not
+        # scorable without a label; a simulated trial without its truth is a damaged recording.
+        if "gt_source" in trial.metadata:
+            return _unscorable_row(trial, kind, path)
+        raise _missing(path, "/ground_truth")
     spec = _spec_of(trial, path)
     truths = _truths(trial)
     if annotation is not None:  # a person's label judges the trial (toolkit/annotate/labels.py)
@@ -143,7 +147,7 @@ def _replay_file(
         outcome, sr = _replay_manipulation(trial, spec, system, truths, named, config)
         targets = (outcome.details or {}).get("targets") or {}
         boxes = {role: t["box_xyxy"] for role, t in targets.items() if t is not None}
-    recorded = trial.json_messages("/trial/outcome")[0]
+    recorded = _recorded_outcome(trial)
     return {
         "trial_id": spec.trial_id,
         "kind": kind,
@@ -230,6 +234,13 @@ def _spec_of(trial: TrialLog, path: Path) -> TrialSpec:
         instruction=truth[0]["instruction"],
         shows_index=int(shows) if shows else None,
     )
+
+
+def _recorded_outcome(trial: TrialLog) -> dict[str, Any]:
+    found = trial.json_messages("/trial/outcome")
+    if not found:
+        raise _missing(trial.path, "/trial/outcome")
+    return found[0]
 
 
 def _missing(path: Path, topic: str) -> NametkError:
@@ -319,7 +330,7 @@ def _replay_manipulation(
     seen = perceive(trial.observations()[view])
     plan = system.plan(seen, instruction.text)
     targets = {"src": plan.src, "dst": plan.dst}
-    recorded = trial.json_messages("/trial/outcome")[0]
+    recorded = _recorded_outcome(trial)
     rec_targets = (recorded.get("details") or {}).get("targets") or {}
     if not acts(plan, instruction):
         judged = {r: target_payload(t, _covered_by_box(t, seen, truth)) for r, t in targets.items()}

@@ -251,6 +251,11 @@ def _scene_trials(
 # --- the worker --------------------------------------------------------------------------------
 
 
+# In place of a matcher checkpoint folder: the training-free ImageNet EfficientNet-Lite0 embedding
+# under the same few-shot rule (the matcher ablation's baseline).
+BASELINE_MATCHER = "efficientnet-baseline"
+
+
 @functools.lru_cache(maxsize=2)
 def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool = True) -> tuple[IMDETR, Embedder]:
     """The predictor and the matcher's embedder, loaded once per worker process (trials and replays
@@ -260,6 +265,10 @@ def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool = True) -> t
 
     imdetr = load_checkpoint(Path(imdetr_dir))
     imdetr.phrase_grammar = phrase_grammar
+    if matcher_dir == BASELINE_MATCHER:
+        from toolkit.matcher.embedders import EfficientNetEmbedder
+
+        return imdetr, EfficientNetEmbedder()
     return imdetr, load_embedder(Path(matcher_dir))
 
 
