@@ -213,8 +213,11 @@ class RayExecutor:
                 load[k] -= 1
                 yield self._result(ref, name)
         finally:
-            for ref in pending:
-                ray.cancel(ref)
+            # Abandoned early (an error, or the caller stopped): drop what is still queued, unless the
+            # executor was closed first (its actors are gone, and so may be the connection).
+            if not self._closed:
+                for ref in pending:
+                    ray.cancel(ref)
 
     def _result(self, ref: Any, name: str) -> Any:
         ray = self._ray

@@ -82,7 +82,8 @@ def fetch_staged(staged: StagedResult) -> None:
         except OSError as exc:
             raise DatasetError(f"cannot fetch the staged file {staged.prefix}/{rel}: {exc}") from exc
         os.replace(partial, local)
-    fs.rm(base, recursive=True)
+    if staged.files:
+        fs.rm(base, recursive=True)
 
 
 class StagingExecutor:
