@@ -122,8 +122,8 @@ def _demo(
 ) -> None:
     """Run the main job on the small embedded default: `pipelines/demo.toml` (about 20 naming and
     manipulation trials over both conditions, each recorded into MCAP under OUT/run), then their
-    replay through the models (OUT/run/eval), after one 7-object scene with its 4 views (OUT/scene,
-    for `nametk predict`).
+    replay through the models (OUT/run/eval) and its report (OUT/run/eval/report.md and report.html),
+    after one 7-object scene with its 4 views (OUT/scene, for `nametk predict`).
 
     Example: nametk demo --out out/demo
     """
@@ -132,6 +132,7 @@ def _demo(
     trial_commands.run(pipeline=DEMO_PIPELINE, out=run_dir, workers=workers, progress=True)
     evaluate_commands.evaluate(run_dir=run_dir, out=run_dir / "eval", imdetr=None, matcher=None, views=None,
                                resim=False, workers=workers, progress=True)
+    report_commands.build(eval_dir=run_dir / "eval", out=None, gallery=12)
 
 
 _command(app, "demo", _demo)

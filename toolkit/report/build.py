@@ -86,10 +86,17 @@ def _summary(evaluation: Evaluation) -> str:
     m, table = evaluation.metrics, evaluation.table
     sources = table["gt_source"].value_counts().to_dict() if "gt_source" in table else {}
     unknown = int((table.get("reason") == "unknown").sum()) if "reason" in table else 0
+    people = m.get("annotated_by_people") or {}
+    annotated = (
+        f"{people.get('trials', 0)} trials were judged by people's labels ({people.get('folder', '')}). "
+        if people.get("trials")
+        else "No trial was annotated by people. "
+    )
     return (
         f"{m['usable']} of {m['trials']} recorded trials evaluated ({len(m['errors'])} could not be read). "
         f"Ground truth per trial: {', '.join(f'{k} {v}' for k, v in sorted(sources.items())) or 'none'}. "
-        f"Manipulation SR counts only trials whose outcome is known: {unknown} replayed trials acted on "
+        + annotated
+        + f"Manipulation SR counts only trials whose outcome is known: {unknown} replayed trials acted on "
         "other objects than the recorded robot did and were not re-simulated (SR unknown). "
         "Rates are percent (k/n) [95% Wilson interval]."
     )
