@@ -76,8 +76,9 @@ def test_without_per_trial_outcomes_the_intervals_decide(tmp_path: Path) -> None
     base_metrics = compute_metrics(_table([True] * 60 + [False] * 40))
     base_file.write_text(json.dumps(base_metrics), encoding="utf-8")  # no trials.parquet beside it
     new = load_scored(_write(tmp_path / "new", _table([True] * 40 + [False] * 60)))
-    (delta,) = [d for d in compare(new, load_scored(base_file)) if (d.subset, d.metric) == ("all", "SR")]
-    assert delta.test == "intervals" and delta.regression
+    deltas = [d for d in compare(new, load_scored(base_file)) if (d.subset, d.metric) == ("all", "SR")]
+    assert [d.key for d in deltas] == ["pooled/all processes", "without_naming/manipulation"]
+    assert all(d.test == "intervals" and d.regression for d in deltas)
 
 
 def test_the_command_exits_1_on_a_regression_and_0_on_an_improvement(tmp_path: Path) -> None:
@@ -102,3 +103,18 @@ def test_a_baseline_of_a_newer_schema_is_refused_by_name(tmp_path: Path) -> None
     result = CliRunner().invoke(app, ["report", "compare", str(future), str(future)])
     assert result.exit_code == 1
     assert "baseline schema 99 is newer" in result.output
+
+
+def test_a_drop_too_small_to_see_per_condition_is_seen_pooled(tmp_path: Path) -> None:
+    def both(outcomes: list[bool]) -> pd.DataFrame:
+        first, second = _table(outcomes), _table(outcomes, condition="with_naming")
+        second["trial_id"] = second["trial_id"] + "w"
+        return pd.concat([first, second], ignore_index=True)
+
+    base = load_scored(_write(tmp_path / "base", both([True] * 4)))
+    new = load_scored(_write(tmp_path / "new", both([False] * 4)))
+    found = {(d.key, d.subset, d.metric): d for d in compare(new, base)}
+    per_condition = found[("with_naming/manipulation", "all", "SR")]
+    assert per_condition.p_value == pytest.approx(1 / 16) and not per_condition.regression
+    pooled = found[("pooled/all processes", "all", "SR")]
+    assert pooled.p_value == pytest.approx(1 / 256) and pooled.regression

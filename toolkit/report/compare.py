@@ -12,7 +12,10 @@ set against the same rate of a baseline, with a one-sided test at 5%:
   difference of two independent proportions, built from the two one-sided
   95% Wilson bounds; a regression when its upper bound is below zero.
 
-A rate whose point value did not drop is never a regression. The output
+Each metric is also pooled over every condition and process ("pooled"): a
+small run has few trials per condition, and the pooled rate is where a
+broad drop shows first. A rate whose point value did not drop is never a
+regression. The output
 states the rule (`TOLERANCE`), and the command exits 1 on any regression.
 """
 
@@ -106,9 +109,13 @@ def baseline_of(eval_dir: Path) -> dict[str, Any]:
     }
 
 
+POOLED = "pooled"
+
+
 def compare(new: Scored, base: Scored) -> list[Delta]:
-    """Every rate both sides have (n > 0 on both), tested as the module docstring says."""
-    deltas = []
+    """Every rate both sides have (n > 0 on both), tested as the module docstring says; first, each
+    metric pooled over every condition and process (the most trials, so the most power to see a drop)."""
+    deltas = [d for metric, column in METRICS.items() if (d := _pooled(new, base, metric, column))]
     for key in sorted(set(new.rates) & set(base.rates)):
         condition, kind = key.split("/")
         for name in SUBSETS:
@@ -122,14 +129,29 @@ def compare(new: Scored, base: Scored) -> list[Delta]:
     return deltas
 
 
+def _pooled(new: Scored, base: Scored, metric: str, column: str) -> Delta | None:
+    keys = sorted(set(new.rates) & set(base.rates))
+
+    def total(scored: Scored) -> Rate:
+        rates = [_rate(scored.rates[k].get("all", {}).get(metric)) for k in keys]
+        return Rate(sum(r.k for r in rates), sum(r.n for r in rates))
+
+    a, b = total(base), total(new)
+    if not (a.n and b.n):
+        return None
+    pairs = _pairs(new, base, None, None, "all", column)
+    return _test(f"{POOLED}/all processes", "all", metric, a, b, pairs)
+
+
 def _rate(raw: dict[str, Any] | None) -> Rate:
     return Rate(0, 0) if raw is None else Rate(int(raw["k"]), int(raw["n"]))
 
 
 def _pairs(
-    new: Scored, base: Scored, condition: str, kind: str, name: str, column: str
+    new: Scored, base: Scored, condition: str | None, kind: str | None, name: str, column: str
 ) -> tuple[int, int] | None:
-    """(base-only successes, new-only successes) over the trials both sides scored, or None."""
+    """(base-only successes, new-only successes) over the trials both sides scored (of one condition
+    and process, or of all when None), or None without per-trial outcomes."""
     new_outcomes, base_outcomes = new.outcomes, base.outcomes
     if new_outcomes is None or base_outcomes is None:
         return None
@@ -137,7 +159,9 @@ def _pairs(
         return None
 
     def side(outcomes: pd.DataFrame) -> pd.Series:
-        rows = outcomes[(outcomes["condition"] == condition) & (outcomes["kind"] == kind)]
+        rows = outcomes
+        if condition is not None:
+            rows = rows[(rows["condition"] == condition) & (rows["kind"] == kind)]
         return subset(rows, name).set_index("trial_id")[column].dropna()
 
     joined = pd.concat([side(base_outcomes), side(new_outcomes)], axis=1, join="inner", keys=["a", "b"])
