@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from toolkit.errors import TrialError
-from toolkit.evaluate.metrics import paired_by_subset
+from toolkit.evaluate.metrics import AMBIGUOUS, paired_by_subset
 from toolkit.evaluate.replay import ReplayConfig
 from toolkit.evaluate.statistics import Rate, compare_paired
 
@@ -135,7 +135,7 @@ def ablation_rows(tables: dict[str, pd.DataFrame]) -> list[dict[str, Any]]:
                 "variant": name,
                 "condition": condition,
                 "SR": _rate(manip["success"]).to_dict(),
-                "SR_ambiguous": _rate(manip.loc[manip["ambiguity"] != "unambiguous", "success"]).to_dict(),
+                "SR_ambiguous": _rate(manip.loc[manip["ambiguity"].isin(AMBIGUOUS), "success"]).to_dict(),
                 "BR": _rate(manip["boxes_ok"]).to_dict(),
                 "naming_SR": _rate(naming["success"]).to_dict(),
                 "sr_unknown": int(manip["success"].isna().sum()),

@@ -19,6 +19,7 @@ import pandas as pd
 from toolkit.evaluate.statistics import PairedComparison, Rate, compare_paired
 
 SUBSETS = ("all", "unambiguous", "ambiguous", "multiple_candidates", "incorrect_reference")
+AMBIGUOUS = ("multiple_candidates", "incorrect_reference")
 # naming_SR is the paper's naming column of Table I: per manipulation instruction, whether every name
 # it uses was named successfully beforehand (with naming only; n/a elsewhere).
 METRICS = {
@@ -29,8 +30,8 @@ METRICS = {
 def subset(table: pd.DataFrame, name: str) -> pd.DataFrame:
     if name == "all":
         return table
-    if name == "ambiguous":
-        return table[table["ambiguity"] != "unambiguous"]
+    if name == "ambiguous":  # not "!= unambiguous": an unscorable row has no ambiguity at all
+        return table[table["ambiguity"].isin(AMBIGUOUS)]
     return table[table["ambiguity"] == name]
 
 
@@ -83,8 +84,7 @@ def paired_by_subset(
         return {}
     pairs = pairs.dropna()
     ambiguous = (
-        manipulation.drop_duplicates("pair_id").set_index("pair_id")["ambiguity"][pairs.index]
-        != "unambiguous"
+        manipulation.drop_duplicates("pair_id").set_index("pair_id")["ambiguity"][pairs.index].isin(AMBIGUOUS)
     )
     chosen = {"all": pairs, "unambiguous": pairs[~ambiguous], "ambiguous": pairs[ambiguous]}
     return {
