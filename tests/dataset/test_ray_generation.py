@@ -4,6 +4,7 @@ killed mid-task or the scenes travel through a worker-output URL; a bad address 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import signal
 import subprocess
@@ -19,6 +20,7 @@ from tests.dataset.conftest import TINY
 from tests.ray_cluster import RayCluster, free_port
 from toolkit.cli import app
 from toolkit.dataset.generate import generate_dataset
+from toolkit.dataset.layout import MANIFEST
 from toolkit.dataset.staging import StagingExecutor
 from toolkit.executor import SerialExecutor
 from toolkit.ray_executor import RayExecutor
@@ -136,3 +138,35 @@ def test_a_datagen_file_s_run_table_chooses_the_executor(tmp_path: Path) -> None
     path.write_text("[run]\nthreads = 3\n", encoding="utf-8")
     with pytest.raises(ConfigError, match=r"\[run\]: unknown key\(s\) threads"):
         load_datagen_file(path)
+
+
+@pytest.mark.slow
+def test_a_killed_ray_driver_takes_its_workers_along_and_the_resume_completes_the_dataset(
+    ray_cluster: RayCluster, reference_dataset: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "data"
+    config = tmp_path / "tiny.toml"
+    config.write_text(
+        "scenes = 4\nper_scene = 4\nseed = 3\nviews = 2\nwidth = 160\nheight = 120\nscenes_per_shard = 1\n"
+        f'[run]\nworkers = 2\nexecutor = "ray"\nray_address = "{ray_cluster.address}"\n',
+        encoding="utf-8",
+    )
+    cmd = [str(Path(sys.executable).with_name("nametk")), "data", "generate", "--config", str(config)]
+    cmd += ["--out", str(out), "--no-progress"]
+    env = {**os.environ, **ray_cluster.env}
+    driver = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not any((out / "shards").glob("*/scenes/*/scene.json")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        driver.kill()
+        driver.wait()
+    deadline = time.monotonic() + 60
+    while ray_cluster.worker_pids() and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not ray_cluster.worker_pids(), "the killed driver's workers were ended by Ray"
+    assert json.loads((out / MANIFEST).read_text(encoding="utf-8"))["complete"] is False
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert file_hashes(out) == file_hashes(reference_dataset)

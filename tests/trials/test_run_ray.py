@@ -42,12 +42,21 @@ def _pipeline_text(eval_set: Path, *, conditions: str = '"without_naming", "with
     )
 
 
+def _timeless(value: Any) -> Any:
+    """`value` without its durations (`wall_s`, `cpu_s`: how long, not what happened)."""
+    if isinstance(value, dict):
+        return {k: _timeless(v) for k, v in value.items() if k not in ("wall_s", "cpu_s")}
+    if isinstance(value, list):
+        return [_timeless(v) for v in value]
+    return value
+
+
 def _outcomes(run_dir: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     from toolkit.recording.reader import open_trial
 
     index = read_index(run_dir).sort_values("trial_id").reset_index(drop=True)
     recorded = {
-        row.trial_id: open_trial(run_dir / row.file).json_messages("/trial/outcome")
+        row.trial_id: _timeless(open_trial(run_dir / row.file).json_messages("/trial/outcome"))
         for row in index.itertuples()
     }
     return index.drop(columns=RUN_SPECIFIC), recorded
@@ -80,6 +89,13 @@ def test_a_small_run_and_its_replay_on_ray_match_the_process_pool(
         )
         tables[name] = table.drop(columns=["file"])
     pd.testing.assert_frame_equal(tables["ray"], tables["pool"])
+    # nametk evaluate with an address where no cluster listens: named, and no evaluation folder made.
+    address = f"127.0.0.1:{free_port()}"
+    target = tmp_path / "eval-bad"
+    args = ["evaluate", str(tmp_path / "pool"), "--out", str(target), "--executor", "ray"]
+    result = runner.invoke(app, [*args, "--ray-address", address])
+    assert result.exit_code == 1 and f"cannot reach a Ray cluster at {address}" in result.output
+    assert not target.exists()
 
 
 @pytest.mark.slow
