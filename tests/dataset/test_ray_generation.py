@@ -96,6 +96,15 @@ def test_staging_works_with_any_executor(reference_dataset: Path, tmp_path: Path
     assert file_hashes(out) == file_hashes(reference_dataset)
 
 
+def test_an_eval_set_staged_through_a_worker_output_is_the_one_made_in_place(tmp_path: Path) -> None:
+    from toolkit.dataset.eval_set import make_eval_set
+
+    make_eval_set(tmp_path / "direct", seed=5, scenes=1, per_scene=2, progress=False)
+    with StagingExecutor(SerialExecutor(), (tmp_path / "exchange").as_uri()) as executor:
+        make_eval_set(tmp_path / "staged", seed=5, scenes=1, per_scene=2, executor=executor, progress=False)
+    assert file_hashes(tmp_path / "staged") == file_hashes(tmp_path / "direct")
+
+
 @pytest.mark.parametrize("existing", [False, True], ids=["new-folder", "resumed-folder"])
 def test_a_bad_ray_address_is_named_and_the_output_is_untouched(tmp_path: Path, existing: bool) -> None:
     out = tmp_path / "data"
