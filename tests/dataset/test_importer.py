@@ -116,3 +116,34 @@ def test_unsupported_files_are_refused(reference_dataset: Path, tmp_path: Path) 
             _csv(tmp_path / "a.csv", [{"scene_id": "s000000", "text": "x"}]),
             out_dir=reference_dataset,
         )
+
+
+def test_naming_rows_keep_their_object_name_and_annotations(reference_dataset: Path, tmp_path: Path) -> None:
+    text = "this one is Zoë"
+    row = {
+        "scene_id": "s000000",
+        "text": text,
+        "instruction_class": "naming-object",
+        "spans": [
+            {"start": 0, "end": 8, "entity_type": "object_to_be_named", "object_index": 0},
+            {"start": 12, "end": 15, "entity_type": "name", "object_index": 0},
+        ],
+        "named_index": 0,
+        "name": "Zoë",
+        "condition": "with_naming",
+        "meta": {"families": ["terse"], "note": "deictic"},
+    }
+    jsonl = tmp_path / "n.jsonl"
+    jsonl.write_text(json.dumps(row, ensure_ascii=False) + "\n", encoding="utf-8")
+    import_instructions(reference_dataset, jsonl, out_dir=tmp_path / "o")
+    (ins,) = open_dataset(tmp_path / "o").iter_instructions()
+    assert (ins.named_index, ins.name, ins.meta["families"], ins.meta["source"]) == (
+        0,
+        "Zoë",
+        ["terse"],
+        "imported",
+    )
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(json.dumps({**row, "meta": {"condition": "x"}}) + "\n", encoding="utf-8")
+    with pytest.raises(DatasetError, match="row 1: meta may not set condition"):
+        import_instructions(reference_dataset, bad, out_dir=tmp_path / "o2")

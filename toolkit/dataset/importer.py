@@ -4,8 +4,11 @@ Input: CSV (header row) or JSONL (one object per line) with columns
 `scene_id`, `text` and optionally `instruction_class` (default
 pick-and-place), `spans` (JSON list of {start, end, entity_type,
 object_index}; Python character offsets, end exclusive), `src_index`,
-`dst_index`, `ambiguity` (default unambiguous), `view` (default: the first
-view of the scene where every target is seen), `condition`, `instruction_id`.
+`dst_index`, `named_index` (the object a naming instruction names), `name`
+(the name it gives or uses), `ambiguity` (default unambiguous), `view`
+(default: the first view of the scene where every target is seen),
+`condition`, `instruction_id`, and `meta` (a JSON object of free
+annotations kept in the instruction's `meta`, e.g. a phrasing family).
 
 Every row is checked before anything is written; problems raise one
 DatasetError naming each bad row (data row numbers start at 1) and what is
@@ -60,12 +63,17 @@ KNOWN_COLUMNS = frozenset(
         "spans",
         "src_index",
         "dst_index",
+        "named_index",
+        "name",
         "ambiguity",
         "view",
         "condition",
         "instruction_id",
+        "meta",
     }
 )
+# Keys the importer itself writes into an instruction's meta.
+_RESERVED_META = frozenset({"source", "instruction_id", "condition"})
 _MAX_REPORTED = 10
 
 
@@ -209,17 +217,21 @@ def _instruction(raw: dict[str, Any], source: Dataset) -> Instruction:
         raise _RowError(f"unknown condition {condition!r} (known: {', '.join(c for c in CONDITIONS if c)})")
     n_objects = int(scene["n_objects"])
     spans = _spans(raw.get("spans", []), text, n_objects)
-    src, dst = (_index(raw.get(key), key, n_objects) for key in ("src_index", "dst_index"))
+    src, dst, named = (
+        _index(raw.get(key), key, n_objects) for key in ("src_index", "dst_index", "named_index")
+    )
     view = str(raw.get("view", "")) or _default_view(
-        source, scene, [src, dst, *(s.object_index for s in spans)]
+        source, scene, [src, dst, named, *(s.object_index for s in spans)]
     )
     if view not in scene["views"]:
         raise _RowError(f"scene {scene_id!r} has no view {view!r} (has {', '.join(scene['views'])})")
     meta = {
+        **_annotations(raw.get("meta")),
         "source": "imported",
         "instruction_id": str(raw.get("instruction_id", "")),
         "condition": condition,
     }
+    name = raw.get("name")
     return Instruction(
         text=text,
         instruction_class=cls,
@@ -227,10 +239,28 @@ def _instruction(raw: dict[str, Any], source: Dataset) -> Instruction:
         ambiguity=ambiguity,
         src_index=src,
         dst_index=dst,
+        named_index=named,
+        name=None if name in (None, "") else str(name),
         scene_id=scene_id,
         view=view,
         meta=meta,
     )
+
+
+def _annotations(raw: Any) -> dict[str, Any]:
+    if raw is None or raw == "":
+        return {}
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except json.JSONDecodeError as exc:
+            raise _RowError(f"meta is not valid JSON: {exc}") from None
+    if not isinstance(raw, dict):
+        raise _RowError("meta must be a JSON object")
+    clash = sorted(_RESERVED_META & set(raw))
+    if clash:
+        raise _RowError(f"meta may not set {', '.join(clash)} (the importer writes them)")
+    return dict(raw)
 
 
 def _spans(raw: Any, text: str, n_objects: int) -> tuple[EntitySpan, ...]:
