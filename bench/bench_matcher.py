@@ -1,18 +1,24 @@
-"""Benchmark: few-shot identification with 1, 2 and 4 memorised views, ArcFace+SVM vs baselines.
+"""Benchmark: few-shot identification with 1, 2 and 4 memorised views, ArcFace+SVM vs baselines, by tier.
 
 Episodes follow the paper's naming procedure (toolkit/matcher/evaluation.py):
 memorise the target from 1/2/4 views of a scene where it stands alone, then
-find it among the RGB-D proposals of a different 6-8-object scene that holds
-it and a same-category object; also query a scene without it ("not found").
+find it among the RGB-D proposals of a different 6-8-object scene; also
+query a scene without it ("not found"). Two tiers: easy (the scene holds a
+same-category object, which in this catalog differs clearly in colour or
+size) and hard (a twin of the target: the same product in another colourway
+or the same shape in a nearby body colour, under one nuisance in turn: none,
+the target partly occluded, a view that was not memorised, another lamp).
 Seeds are held out from training (>= EVAL_SEED_BASE). Methods run side by
 side on the same episodes: ArcFace + SVM (the paper's), ArcFace + cosine,
-frozen EfficientNet-Lite0 + cosine (training-free baseline).
+frozen EfficientNet-Lite0 + cosine (training-free baseline). Accuracies come
+with n, k and a 95% Wilson interval (toolkit/evaluate/statistics.py), per
+tier, and per case of the hard tier.
 
 With --calibrate the run (use another --seed-base than the benchmark's)
 picks the "found" thresholds that maximise balanced found/not-found accuracy
 and writes them into the checkpoint's JSON.
 
-Run:  .venv/bin/python -m bench.bench_matcher --episodes 60
+Run:  .venv/bin/python -m bench.bench_matcher --episodes 120 --hard-episodes 120
 """
 
 from __future__ import annotations
@@ -26,10 +32,11 @@ from typing import Any
 import numpy as np
 
 from bench.machine import write_result
+from toolkit.evaluate.statistics import Rate
 from toolkit.matcher.checkpoint import load_embedder, shipped_checkpoint_dir, write_match_defaults
 from toolkit.matcher.dataset import EVAL_SEED_BASE
 from toolkit.matcher.embedders import EfficientNetEmbedder, Embedder
-from toolkit.matcher.evaluation import Episode, QueryView, build_episode
+from toolkit.matcher.evaluation import TIERS, Episode, QueryView, build_episode, build_hard_episode
 from toolkit.matcher.matching import FewShotMatcher, MatchConfig
 from toolkit.matcher.memory import ObjectMemory
 
@@ -66,22 +73,31 @@ def evaluate(method: str, embedder: Embedder, config: MatchConfig, episodes: lis
                             "found": present.found, "absent_found": absent.found,
                             "score": present.score, "similarity": present.similarity,
                             "absent_score": absent.score, "absent_similarity": absent.similarity,
-                            "wall_ms": wall_ms, "cpu_ms": cpu_ms, "target": ep.target_id})
-    return {"method": method, "by_views": {str(k): summarise(v) for k, v in rows.items()}, "_rows": rows}
+                            "wall_ms": wall_ms, "cpu_ms": cpu_ms, "target": ep.target_id, "tier": ep.tier,
+                            "case": ep.case, "seed": ep.seed})
+    by_tier = {tier: {str(k): summarise([r for r in v if r["tier"] == tier]) for k, v in rows.items()}
+               for tier in TIERS if any(r["tier"] == tier for r in rows[VIEW_COUNTS[0]])}
+    hard_cases = sorted({r["case"] for r in rows[VIEW_COUNTS[0]] if r["tier"] == "hard"})
+    by_case = {case: {str(k): Rate.of(r["correct"] for r in v if r["case"] == case).to_dict()
+                      for k, v in rows.items()} for case in hard_cases}
+    return {"method": method, "by_tier": by_tier, "hard_by_case": by_case, "_rows": rows}
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(rows)
     proposed = [r for r in rows if r["proposed"]]
+    accuracy = Rate.of(r["correct"] for r in rows)
     return {
         "n": n,
-        "identification_accuracy": round(sum(r["correct"] for r in rows) / n, 4),
+        "identification_accuracy": round(accuracy.value, 4),
+        "identification": accuracy.to_dict(),
         "accuracy_when_proposed": round(sum(r["correct"] for r in proposed) / max(1, len(proposed)), 4),
         "n_proposed": len(proposed),
         "correct_and_found": round(sum(r["correct"] and r["found"] for r in rows) / n, 4),
-        "absent_rejected": round(sum(not r["absent_found"] for r in rows) / n, 4),
+        "absent_rejected": Rate.of(not r["absent_found"] for r in rows).to_dict(),
         **_latency(rows),
-        "misses": sorted({r["target"] for r in rows if not r["correct"]}),
+        "misses": sorted({f"{r['target']} (seed {r['seed']}, {r['case']})"
+                          for r in rows if not r["correct"]}),
     }
 
 
@@ -110,7 +126,9 @@ def calibrate(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=60)
+    parser.add_argument("--episodes", type=int, default=60, help="easy-tier episodes")
+    parser.add_argument("--hard-episodes", type=int, default=None,
+                        help="hard-tier episodes (default: --episodes)")
     parser.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE)
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--calibrate", action="store_true", help="write found-thresholds into the checkpoint")
@@ -128,9 +146,11 @@ def main() -> None:
     from toolkit.sim.catalog import default_catalog
 
     catalog = default_catalog()
+    hard_requested = args.episodes if args.hard_episodes is None else args.hard_episodes
     t0 = time.perf_counter()
-    episodes = [e for e in (build_episode(i, catalog, seed_base=args.seed_base) for i in range(args.episodes))
-                if e is not None]
+    easy = [build_episode(i, catalog, seed_base=args.seed_base) for i in range(args.episodes)]
+    hard = [build_hard_episode(i, catalog, seed_base=args.seed_base) for i in range(hard_requested)]
+    episodes = [e for e in (*easy, *hard) if e is not None]
     render_s = time.perf_counter() - t0
     folder = args.checkpoint or shipped_checkpoint_dir()
     defaults = {k: float(v) for k, v in read_config(folder).get("match", {}).items()
@@ -144,35 +164,44 @@ def main() -> None:
         methods.append(("efficientnet-lite0+cosine", EfficientNetEmbedder(), MatchConfig(scorer="cosine")))
     results = [evaluate(name, emb, cfg, episodes) for name, emb, cfg in methods]
     if args.calibrate:
-        found = calibrate(results[0]["_rows"][4])
+        found = calibrate([r for r in results[0]["_rows"][4] if r["tier"] == "easy"])
         write_match_defaults(folder, {"threshold": found["threshold"],
                                       "cosine_threshold": found["cosine_threshold"]})
         print("calibrated:", found)
     for r in results:
         if "efficientnet" in r["method"]:
-            r["calibrated_thresholds_4_views"] = calibrate(r["_rows"][4])
+            r["calibrated_thresholds_4_views"] = calibrate([x for x in r["_rows"][4] if x["tier"] == "easy"])
         r.pop("_rows")
     report = {
         "task": "memorise from a lone-object scene, find among the proposals of a 6-8-object scene "
-                "with a same-category distractor",
+                "with a same-category distractor (easy) or a twin of the target under a nuisance (hard)",
         "checkpoint": str(folder),
         "seed_base": args.seed_base,
-        "episodes_requested": args.episodes,
-        "episodes": len(episodes),
+        "episodes_requested": {"easy": args.episodes, "hard": hard_requested},
+        "episodes": {tier: sum(e.tier == tier for e in episodes) for tier in TIERS},
+        "target": "hard tier, ArcFace+SVM, 4 views: >= 95%",
         "render_s": round(render_s, 1),
         "torch_threads": args.threads,
         "match_defaults": defaults,
         "command": f".venv/bin/python -m bench.bench_matcher --episodes {args.episodes}"
+                   + f" --hard-episodes {hard_requested}"
                    + (f" --seed-base {args.seed_base}" if args.seed_base != EVAL_SEED_BASE else ""),
         "results": results,
     }
     if not args.calibrate:
         print("wrote", write_result("matcher", report, "scikit-learn"))
     for r in results:
-        line = ", ".join(f"{k} views {v['identification_accuracy']:.1%}" for k, v in r["by_views"].items())
-        four = r["by_views"]["4"]
-        print(f"{r['method']:28s} {line}; median query {four['median_query_ms_cpu']} ms CPU "
-              f"({four['median_query_ms_wall']} ms wall)")
+        for tier, by_views in r["by_tier"].items():
+            line = ", ".join(f"{k} views {_rate(v['identification'])}" for k, v in by_views.items())
+            four = by_views["4"]
+            print(f"{r['method']:26s} {tier:5s} {line}; absent rejected (4 views) "
+                  f"{_rate(four['absent_rejected'])}; median query {four.get('median_query_ms_cpu')} ms CPU")
+        for case, by_views in r["hard_by_case"].items():
+            print(f"{'':26s}   {case:24s} 4 views {_rate(by_views['4'])}")
+
+
+def _rate(d: dict[str, Any]) -> str:
+    return str(Rate(k=int(d["k"]), n=int(d["n"])))
 
 
 if __name__ == "__main__":

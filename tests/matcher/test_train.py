@@ -11,11 +11,11 @@ import typer
 from typer.testing import CliRunner
 
 from toolkit.errors import ConfigError
-from toolkit.matcher.appearance import AppearanceEditor, variant_transform
 from toolkit.matcher.checkpoint import CONFIG_FILE, WEIGHTS_FILE, load_embedder
 from toolkit.matcher.commands import matcher as matcher_command
 from toolkit.matcher.dataset import CropDataConfig, decode, generate_crops
 from toolkit.matcher.train import MatcherTrainConfig, train_matcher
+from toolkit.sim.appearance import AppearanceEditor, variant_transform
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.scene import rebuild, sample_scene
 

@@ -5,7 +5,8 @@
 - network.py / embedders.py: the ArcFace-trained embedding net; the EfficientNet-Lite0 baseline.
 - matching.py: `FewShotMatcher.memorise` / `.find` (SVM over memorised views vs the scene).
 - checkpoint.py: `load_matcher()` (the shipped checkpoint by default).
-- appearance.py / dataset.py / train.py / commands.py: training data, training, the CLI command.
+- dataset.py / train.py / commands.py: training data (appearance variants from
+  toolkit/sim/appearance.py), training, the CLI command.
 - evaluation.py: identification episodes for benchmarks.
 
 Importing this package loads neither torch nor mujoco.

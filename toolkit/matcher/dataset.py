@@ -2,7 +2,7 @@
 
 Each scene is sampled with `sample_scene`, then rendered `rounds` times from
 all four views; every round gives each object a random appearance variant
-(see appearance.py) and a random lighting. Crops are cut where inference
+(see toolkit/sim/appearance.py) and a random lighting. Crops are cut where inference
 cuts them: around the RGB-D proposal (proposals.py) that matches an object's
 sim mask (mask IoU >= MATCH_IOU). The sim mask serves only to label the
 crop with its identity. Scene seeds are `seed * 100_000 + k`: evaluation
@@ -109,7 +109,7 @@ def _scene_crops(task: tuple[int, CropDataConfig]) -> CropSet:
     """All crops of one scene seed (runs in a worker process)."""
     import toolkit.sim  # noqa: F401  (selects the GL backend before mujoco loads)
     from toolkit.errors import SceneError
-    from toolkit.matcher.appearance import AppearanceEditor, sample_lighting
+    from toolkit.sim.appearance import AppearanceEditor, sample_lighting
     from toolkit.sim.catalog import default_catalog
     from toolkit.sim.render import SceneRenderer
     from toolkit.sim.scene import rebuild, sample_scene

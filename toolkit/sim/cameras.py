@@ -65,6 +65,18 @@ def default_camera_poses(*, distance_m: float = 0.64, height_m: float = 0.6) -> 
     )
 
 
+def novel_camera_poses() -> tuple[CameraPose, ...]:
+    """Four views from where none of the default cameras look (diagonals, lower and higher): what a
+    memorised object looks like from a view that was not memorised."""
+    target = (0.0, 0.0, 0.02)
+    return (
+        CameraPose("front_left_low", (0.5, 0.5, 0.32), target),
+        CameraPose("front_right_high", (0.36, -0.36, 0.92), target),
+        CameraPose("back_left_high", (-0.3, 0.42, 0.95), target),
+        CameraPose("right_low", (0.05, -0.72, 0.3), target),
+    )
+
+
 @dataclass(frozen=True)
 class Intrinsics:
     """Pinhole intrinsics in pixels; pixel (u, v) centres sit at integer + 0.5."""

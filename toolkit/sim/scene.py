@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from toolkit.errors import SceneError
+from toolkit.sim.cameras import CameraPose
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.objects import footprint
 from toolkit.sim.world import TABLE_TOP_Z, WORKSPACE_XY_M, PlacedObject, World, build_world
@@ -107,9 +108,10 @@ def _quad(v: Sequence[float]) -> tuple[float, float, float, float]:
     return (w, x, y, z)
 
 
-def rebuild(spec: SceneSpec, catalog: Catalog) -> World:
-    """The world of a spec, in exactly its recorded state."""
-    world = build_world(spec.objects, catalog, with_robot=spec.with_robot)
+def rebuild(spec: SceneSpec, catalog: Catalog, *, cameras: Sequence[CameraPose] | None = None) -> World:
+    """The world of a spec, in exactly its recorded state; `cameras` replace the four default views
+    (e.g. `toolkit.sim.cameras.novel_camera_poses()`: the same state seen from elsewhere)."""
+    world = build_world(spec.objects, catalog, with_robot=spec.with_robot, cameras=cameras)
     size = mujoco.mj_stateSize(world.model, _STATE)
     if len(spec.state) != size:
         raise SceneError(f"scene spec state has {len(spec.state)} values, the rebuilt model needs {size}")
@@ -158,6 +160,50 @@ def sample_scene(
         f"cannot place {n_objects if n_objects is not None else object_range} objects on the table "
         f"(seed {seed}, {max_attempts} attempts): the objects do not fit in the workspace"
     )
+
+
+def with_occluder(
+    spec: SceneSpec,
+    catalog: Catalog,
+    *,
+    target: int,
+    occluder_id: str,
+    toward_xy_m: tuple[float, float],
+    lateral_m: float = 0.0,
+    gap_m: float = 0.01,
+    keep: Sequence[int] = (),
+) -> SceneSpec:
+    """`spec` with `occluder_id` standing between object `target` and the table point `toward_xy_m`
+    (a camera's foot), `lateral_m` to the side of that line, all settled again.
+
+    The occluder stands `gap_m` from the target's footprint and is the last object of the new
+    spec. Objects in its way are taken off the table, except the target and `keep` (their
+    indices do not change when they come before every removed one: keep them first). SceneError
+    when a kept object is in the way, or the scene leaves the table or does not settle.
+    """
+    placed = list(spec.objects)
+    tx, ty, _ = placed[target].pos_m
+    direction = np.subtract(toward_xy_m, (tx, ty))
+    direction /= max(float(np.linalg.norm(direction)), 1e-9)
+    side = np.array([-direction[1], direction[0]])
+    radius = footprint(catalog[occluder_id], catalog).radius_m
+    reach = footprint(catalog[placed[target].catalog_id], catalog).radius_m + radius + gap_m
+    x, y = np.array([tx, ty]) + reach * direction + lateral_m * side
+    kept = []
+    for k, other in enumerate(placed):
+        clearance = footprint(catalog[other.catalog_id], catalog).radius_m + radius + PLACEMENT_MARGIN_M / 3
+        in_way = k != target and math.hypot(x - other.pos_m[0], y - other.pos_m[1]) < clearance
+        if in_way and k in keep:
+            raise SceneError(f"occluder {occluder_id!r} would overlap kept object {k} ({other.catalog_id})")
+        if not in_way:
+            kept.append(other)
+    yaw = float(np.arctan2(direction[1], direction[0]))
+    kept.append(PlacedObject(occluder_id, (float(x), float(y), TABLE_TOP_Z + 0.002),
+                             (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))))
+    world = build_world(kept, catalog, with_robot=spec.with_robot)
+    if not (settle(world) and _all_on_table(world)):
+        raise SceneError(f"the scene with occluder {occluder_id!r} does not settle on the table")
+    return _spec_of(world, spec.seed, spec.with_robot, spec.scene_id)
 
 
 def _choose_ids(rng: np.random.Generator, catalog: Catalog, count: int, include: Sequence[str]) -> list[str]:

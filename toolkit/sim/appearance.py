@@ -1,12 +1,19 @@
-"""Appearance variants for training the embedding: recoloured objects and changed lighting.
+"""Render-time appearance: recoloured objects and changed lighting, applied to a compiled world.
 
 The catalog is never edited: a variant is applied to a compiled world by
 rewriting the geom and material colours of one object's body (and the
-lights) in `model`, right before rendering. An identity is a pair
-(catalog id, variant); variant 0 is the catalog's own look. Variant colours
-are a deterministic function of (catalog id, variant), so every scene that
-shows an identity shows the same colours; lighting and a small colour
-jitter are per-render nuisances drawn from the generator passed in.
+lights) in `model`, right before rendering. The matcher's training data
+uses it for identities = (catalog id, variant); variant 0 is the catalog's
+own look. Variant colours are a deterministic function of (catalog id,
+variant), so every scene that shows an identity shows the same colours;
+lighting and a small colour jitter are per-render nuisances drawn from the
+generator passed in. (A variant that is a product of its own, with its own
+catalog id, is a catalog variant: toolkit/sim/variants.py.)
+
+Two lighting samplers: `sample_lighting`, the grey intensity and position
+changes the matcher trains on, and `sample_other_lighting`, the lamps of a
+home it never saw in training (warm or cool tints, dim evenings, a strong
+side light), for the benchmark's hard tier.
 """
 
 from __future__ import annotations
@@ -22,11 +29,16 @@ from toolkit.sim.world import World
 
 @dataclass(frozen=True)
 class Lighting:
-    """Scales and offsets applied to the world's lights for one render."""
+    """Scales and offsets applied to the world's lights for one render.
+
+    `tint_rgb` multiplies the colour of every light and of the ambient term
+    (white = (1, 1, 1)); `ambient` is the headlight's ambient level.
+    """
 
     diffuse_scale: float = 1.0
     ambient: float = 0.35
     shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tint_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
 
 def sample_lighting(rng: np.random.Generator) -> Lighting:
@@ -34,6 +46,35 @@ def sample_lighting(rng: np.random.Generator) -> Lighting:
     shift = rng.uniform(-0.4, 0.4, size=3)
     return Lighting(diffuse_scale=float(rng.uniform(0.6, 1.35)), ambient=float(rng.uniform(0.2, 0.5)),
                     shift_m=(float(shift[0]), float(shift[1]), float(shift[2])))
+
+
+# Light colours of a home (multipliers of white): a warm bulb (~2700 K), a cool daylight lamp.
+WARM_TINT = (1.0, 0.78, 0.52)
+COOL_TINT = (0.78, 0.9, 1.0)
+OTHER_LIGHTINGS = ("warm_bulb", "cool_daylight", "dim_evening", "side_light")
+
+
+def sample_other_lighting(rng: np.random.Generator, kind: str | None = None) -> tuple[str, Lighting]:
+    """(kind, lighting) of a home lamp outside `sample_lighting`'s range (kind drawn when None)."""
+    kind = kind or OTHER_LIGHTINGS[int(rng.integers(len(OTHER_LIGHTINGS)))]
+    shift = _triple(rng.uniform(-0.3, 0.3, size=3))
+    if kind == "warm_bulb":
+        made = Lighting(float(rng.uniform(0.7, 1.0)), float(rng.uniform(0.2, 0.35)), shift, WARM_TINT)
+    elif kind == "cool_daylight":
+        made = Lighting(float(rng.uniform(0.9, 1.2)), float(rng.uniform(0.3, 0.45)), shift, COOL_TINT)
+    elif kind == "dim_evening":
+        made = Lighting(float(rng.uniform(0.3, 0.45)), float(rng.uniform(0.1, 0.18)), shift)
+    elif kind == "side_light":
+        side = float(rng.choice([-1.0, 1.0]))
+        made = Lighting(float(rng.uniform(1.35, 1.6)), float(rng.uniform(0.12, 0.2)),
+                        (side * float(rng.uniform(0.6, 0.9)), side * float(rng.uniform(0.6, 0.9)), -0.8))
+    else:
+        raise ValueError(f"unknown lighting kind {kind!r}; known: {', '.join(OTHER_LIGHTINGS)}")
+    return kind, made
+
+
+def _triple(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 class AppearanceEditor:
@@ -47,6 +88,7 @@ class AppearanceEditor:
         self._light_diffuse = model.light_diffuse.copy()
         self._light_pos = model.light_pos.copy()
         self._ambient = model.vis.headlight.ambient.copy()
+        self._head_diffuse = model.vis.headlight.diffuse.copy()
 
     def reset(self) -> None:
         model = self.world.model
@@ -55,6 +97,7 @@ class AppearanceEditor:
         model.light_diffuse[:] = self._light_diffuse
         model.light_pos[:] = self._light_pos
         model.vis.headlight.ambient[:] = self._ambient
+        model.vis.headlight.diffuse[:] = self._head_diffuse
 
     def recolour(self, index: int, catalog_id: str, variant: int, *, rng: np.random.Generator,
                  jitter: float = 0.03) -> None:
@@ -71,9 +114,11 @@ class AppearanceEditor:
 
     def light(self, lighting: Lighting) -> None:
         model = self.world.model
-        model.light_diffuse[:] = np.clip(self._light_diffuse * lighting.diffuse_scale, 0, 1)
+        tint = np.asarray(lighting.tint_rgb)
+        model.light_diffuse[:] = np.clip(self._light_diffuse * lighting.diffuse_scale * tint, 0, 1)
         model.light_pos[:] = self._light_pos + np.asarray(lighting.shift_m)
-        model.vis.headlight.ambient[:] = lighting.ambient
+        model.vis.headlight.ambient[:] = lighting.ambient * tint
+        model.vis.headlight.diffuse[:] = np.clip(self._head_diffuse * tint, 0, 1)
 
 
 @dataclass(frozen=True)
