@@ -4,10 +4,17 @@ Person names come from faker's first-name lists (one seeded faker per
 locale, via `seed_instance`; nothing is seeded globally). Brand-like names
 and nicknames are composed from parts. Non-ASCII names are included on
 purpose ("Zoë", "太郎", "민준"). The bank is deterministic given its seed.
+
+Every name starts and ends with a letter or a digit (a combining mark may
+follow the last one): punctuation at a phrase's edge is then never part of
+a name, so the phrase decoder can drop it ("This one is Юлий, remember
+that." names `Юлий`). Names that do not (a faker name with a stray mark)
+are left out of the bank.
 """
 
 from __future__ import annotations
 
+import unicodedata
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -52,7 +59,7 @@ _NICK_HEADS = (
     "Bean",
     "Doodle",
 )
-_NICK_TAILS_SPACED = ("chan", "kun", "san", "tan", "Shoyu", "Jr.", "the Great", "Boo", "Muffin", "Drop")
+_NICK_TAILS_SPACED = ("chan", "kun", "san", "tan", "Shoyu", "Jr", "the Great", "Boo", "Muffin", "Drop")
 _NICK_TAILS_JOINED = ("Pup", "Bear", "Bun", "Pop", "Star", "Kitty", "Bean", "Paws", "Belly", "Cake")
 _BRAND_HEADS = (
     "Zen",
@@ -134,7 +141,8 @@ class NameBank:
         rng = np.random.default_rng(seed)
         entries: dict[str, BankedName] = {}
         for item in (*_person_names(seed, per_locale), *_composed(rng, brands, nicknames), *_curated()):
-            entries.setdefault(item.name, item)
+            if has_clean_edges(item.name):
+                entries.setdefault(item.name, item)
         self._entries = tuple(entries.values())
         self._names = tuple(e.name for e in self._entries)
 
@@ -167,6 +175,13 @@ class NameBank:
             raise LanguageError(f"name bank has {len(pool)} free names, {k} were asked for")
         picks = rng.choice(len(pool), size=k, replace=False)
         return [pool[int(i)] for i in picks]
+
+
+def has_clean_edges(name: str) -> bool:
+    """The name starts with a letter or digit and ends with one (or a combining mark after one)."""
+    if not name or name != name.strip():
+        return False
+    return unicodedata.category(name[0])[0] in "LN" and unicodedata.category(name[-1])[0] in "LNM"
 
 
 def _person_names(seed: int, per_locale: int) -> list[BankedName]:

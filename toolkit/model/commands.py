@@ -64,3 +64,47 @@ def imdetr(
         f"ICR {val_metrics.get('ICR', 0):.3f}  PR {val_metrics.get('PR', 0):.3f}  "
         f"BR {val_metrics.get('BR', 0):.3f}  ({metrics['epochs_run']} epochs, {metrics['precision']})"
     )
+
+
+def roles(
+    data: Annotated[
+        Path,
+        typer.Option("--data", help="dataset folder with named pick-and-place", exists=True, file_okay=False),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="output checkpoint folder (config.json, weights)")],
+    checkpoint: Annotated[
+        Path | None,
+        typer.Option(help="I-MDETR checkpoint to add the role head to (default: the shipped one)"),
+    ] = None,
+    epochs: Annotated[int, typer.Option(min=1, help="epochs over the cached phrases")] = 60,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Train I-MDETR's role head (src or dst of every phrase, names too) with the rest frozen.
+
+    The checkpoint's network runs once over the data's pick-and-place instructions (in eval mode,
+    on RGB-D proposals); only the head is fitted on the cached phrase features. OUT is the same
+    checkpoint with the head added (minutes on a CPU).
+
+    Example:
+
+        nametk train roles --data data/roles --out runs/roles --seed 0
+    """
+    from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR
+    from toolkit.model.roles import RoleTrainConfig, train_roles
+
+    record = train_roles(
+        checkpoint or DEFAULT_CHECKPOINT_DIR,
+        data,
+        out,
+        config=RoleTrainConfig(epochs=epochs),
+        seed=seed,
+        progress=progress,
+    )
+    val = record["val_accuracy"]
+    names = val.get("names", {})
+    typer.echo(
+        f"role accuracy on validation: {val.get('all', {}).get('rate', float('nan')):.1%} of "
+        f"{val.get('all', {}).get('n', 0)} phrases, names {names.get('rate', float('nan')):.1%} of "
+        f"{names.get('n', 0)} -> {out}"
+    )

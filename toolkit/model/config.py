@@ -57,6 +57,10 @@ class IMDETRConfig:
         sentence embedding (the space MiniLM was trained in, where paraphrases
         lie close), not only the cross-modal [CLS] token; checkpoints from
         before this option have it off.
+    role_head: a head that gives every phrase of a pick-and-place
+        instruction its role, src or dst (`heads.RoleHead`, trained by
+        `toolkit.model.roles` on a frozen network); checkpoints without it
+        have it off.
     """
 
     input_hw: tuple[int, int] = (240, 320)
@@ -75,6 +79,7 @@ class IMDETRConfig:
     temperature: float = 0.07
     max_depth_m: float = 3.0
     class_from_sentence: bool = True
+    role_head: bool = False
     losses: LossWeights = LossWeights()
 
     def __post_init__(self) -> None:

@@ -38,8 +38,13 @@ def _scene_number(scene_id: str) -> int:
     return int(digits) if digits else 0
 
 
+def is_validation_scene(scene_id: str) -> bool:
+    """Whether a scene belongs to the validation split (every `VAL_EVERY`-th by its number)."""
+    return _scene_number(scene_id) % VAL_EVERY == 0
+
+
 def _is_val(scene_id: str, *, want_val: bool) -> bool:
-    return (_scene_number(scene_id) % VAL_EVERY == 0) == want_val
+    return is_validation_scene(scene_id) == want_val
 
 
 def load_grounding_samples(data_dir: Path) -> tuple[GroundingStream, GroundingStream]:

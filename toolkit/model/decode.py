@@ -4,6 +4,8 @@ A phrase's box is that of the query that best covers its tokens: the mean of
 (a) the query's soft-token probability mass on the phrase's tokens and
 (b) its contrastive-alignment mass there (softmax over the text's tokens,
 temperature as in training). That mean is the phrase's ``box_score``.
+In a pick-and-place reading, a checkpoint with the role head also gives each
+phrase its role (`toolkit.model.roles.phrase_role`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import torch
 from toolkit.model.boxes import denormalise_cxcywh
 from toolkit.model.phrase_decoding import decode_phrases
 from toolkit.model.records import INSTRUCTION_CLASSES, Prediction, TypedPhrase
+from toolkit.model.roles import phrase_role
 from toolkit.model.text_encoder import CharSpan
 
 
@@ -66,12 +69,16 @@ def decode_prediction(
     box_scores = 1.0 - outputs["pred_logits"][i, valid].float().softmax(-1)[:, -1]
     coverage = query_coverage(outputs, i, n_tokens, temperature)
     tag_probs = outputs["bio_logits"][i, :n_tokens].float().softmax(-1).numpy()
+    role_logits = outputs.get("role_logits") if instruction_class == "pick-and-place" else None
     phrases = []
     grammar_class = instruction_class if phrase_grammar else None
     for span in decode_phrases(tag_probs, char_spans, text, grammar_class):
         query, score = ground_tokens(coverage, span.token_indices)
         box = None if query < 0 else tuple(float(v) for v in boxes_px[query])
         source = None if query < 0 or query_sources is None else int(query_sources[query])
+        role, role_score = (None, 0.0)
+        if role_logits is not None:
+            role, role_score = phrase_role(role_logits[i, :n_tokens], span.token_indices)
         phrases.append(
             TypedPhrase(
                 text=text[span.start : span.end],
@@ -82,6 +89,8 @@ def decode_prediction(
                 box_xyxy=box,  # type: ignore[arg-type]
                 box_score=score,
                 proposal_index=source,
+                role=role,
+                role_score=role_score,
             )
         )
     return Prediction(

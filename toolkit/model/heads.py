@@ -119,6 +119,26 @@ class TextHeads(nn.Module):
         return self.bio(text_tokens).float(), self.cls(pooled).float()
 
 
+class RoleHead(nn.Module):
+    """The role of every token of a pick-and-place instruction: logit of dst (vs src), (B, L).
+
+    forward(text_tokens (B, L, d) cross-modal encoder output, text_hidden (B, L, 384) MiniLM states)
+    -> (B, L) float32. A phrase's role is the sigmoid of the mean of its tokens' logits
+    (`toolkit.model.roles`): "dst" at 0.5 and above. It reads both streams because the role of a
+    name comes from the words around it ("Ian" in "put Ian on Юлий" vs "Ian needs Юлий"), which
+    both the encoder and MiniLM see.
+    """
+
+    def __init__(self, d_model: int, hidden_dim: int) -> None:
+        super().__init__()
+        self.mlp = MLP(d_model + hidden_dim, d_model, 1, 2)
+
+    def forward(self, text_tokens: torch.Tensor, text_hidden: torch.Tensor) -> torch.Tensor:
+        joined = torch.cat([text_tokens, text_hidden.to(text_tokens.dtype)], dim=-1)
+        out: torch.Tensor = self.mlp(joined).squeeze(-1).float()
+        return out
+
+
 class QueryTypeHead(nn.Module):
     """Auxiliary entity type per query: (B, Q, d) -> (B, Q, len(ENTITY_TYPES) + 1), last = none."""
 

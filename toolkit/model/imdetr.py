@@ -20,6 +20,7 @@ from toolkit.model.heads import (
     BoxHead,
     ContrastiveProjection,
     QueryTypeHead,
+    RoleHead,
     SoftTokenHead,
     TextHeads,
 )
@@ -91,7 +92,9 @@ class IMDETRModel(nn.Module):
         proj_queries (B, Q, 64), proj_tokens (B, L, 64) L2-normalised;
         bio_logits (B, L, 9) over `BIO_TAGS`; class_logits (B, 3);
         query_type_logits (B, Q, 5) over `ENTITY_TYPES` + none;
-        query_pad (B, Q), text_pad (B, L) bool, True = padding.
+        query_pad (B, Q), text_pad (B, L) bool, True = padding;
+        text_memory (B, L, d): the cross-modal encoder's text tokens;
+        role_logits (B, L): logit of dst per token, with ``config.role_head``.
     """
 
     def __init__(self, config: IMDETRConfig) -> None:
@@ -124,6 +127,7 @@ class IMDETRModel(nn.Module):
         self.align = ContrastiveProjection(d, config.align_dim)
         self.text_heads = TextHeads(d, TEXT_HIDDEN_DIM if config.class_from_sentence else 0)
         self.query_type_head = QueryTypeHead(d)
+        self.role_head = RoleHead(d, TEXT_HIDDEN_DIM) if config.role_head else None
         assert TEXT_HIDDEN_DIM == 384
 
     def _image_tokens(self, inputs: ModelInputs) -> tuple[torch.Tensor, int, int]:
@@ -166,6 +170,9 @@ class IMDETRModel(nn.Module):
         if self.config.class_from_sentence:
             sentence = sentence_embedding(inputs.text_hidden, inputs.text_pad)
         bio_logits, class_logits = self.text_heads(text_memory, sentence)
+        extra = {}
+        if self.role_head is not None:
+            extra["role_logits"] = self.role_head(text_memory, inputs.text_hidden)
         return {
             "pred_boxes": self.box_head(hs, reference),
             "pred_logits": self.soft_token_head(hs, inputs.text_pad),
@@ -176,6 +183,8 @@ class IMDETRModel(nn.Module):
             "query_type_logits": self.query_type_head(hs),
             "query_pad": query_pad,
             "text_pad": inputs.text_pad,
+            "text_memory": text_memory,
+            **extra,
         }
 
     def pretrained_prefixes(self) -> tuple[str, ...]:

@@ -104,6 +104,11 @@ class TypedPhrase:
         proposal that query started from (None with learned queries or no
         box). A trial picks and memorises with that proposal's mask, so no
         box is matched back to a proposal by overlap.
+    role: in a pick-and-place reading, the role the role head gives the
+        phrase, "src" (the object to move) or "dst" (where it goes); None
+        for other classes or a checkpoint without the head.
+    role_score: the head's probability of that role, in [0.5, 1] (0 when
+        `role` is None).
     """
 
     text: str
@@ -114,6 +119,8 @@ class TypedPhrase:
     box_xyxy: tuple[float, float, float, float] | None
     box_score: float
     proposal_index: int | None = None
+    role: str | None = None
+    role_score: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -400,16 +400,18 @@ WALL_M = 0.006  # thickness of the base and walls of trays and open boxes
 
 
 def _walls(b: _Builder, sx: float, sy: float, sz: float, color: str, material: str = "") -> Support:
-    """A base and four walls: trays and open boxes that objects go on or in; returns the floor's support."""
+    """A base and four walls: trays and open boxes that objects go on or in; returns the floor's support.
+
+    The walls stand on the base, not on the table: only the base touches the table, which keeps
+    the contacts of a resting tray at one box's (walls down to the table made 5 boxes' worth, and
+    trays and boxes stepped several times slower).
+    """
     t = WALL_M
     b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, t / 2), (0, 0, t / 2), color, material=material)
+    half, mid = (sz - t) / 2, (sz + t) / 2
     for sign in (-1, 1):
-        b.geom(
-            G.mjGEOM_BOX, (t / 2, sy / 2, sz / 2), (sign * (sx - t) / 2, 0, sz / 2), color, material=material
-        )
-        b.geom(
-            G.mjGEOM_BOX, (sx / 2, t / 2, sz / 2), (0, sign * (sy - t) / 2, sz / 2), color, material=material
-        )
+        b.geom(G.mjGEOM_BOX, (t / 2, sy / 2, half), (sign * (sx - t) / 2, 0, mid), color, material=material)
+        b.geom(G.mjGEOM_BOX, (sx / 2, t / 2, half), (0, sign * (sy - t) / 2, mid), color, material=material)
     return walled_floor((sx - 2 * t, sy - 2 * t), t, sz)
 
 
@@ -432,22 +434,24 @@ def _bowl(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     profile = [(0.001, 0.0), *outer, *inner, (0.001, t)]
     mesh = b.lathe("bowl", profile)
     b.geom(G.mjGEOM_MESH, (), (0, 0, 0), p["body"], mesh=mesh, collide=False)
-    # Physics sees a base and a ring of wall slabs; a mesh would collide as its convex hull.
-    b.geom(G.mjGEOM_CYLINDER, (0.5 * r, t / 2), (0, 0, t / 2), p["body"], alpha=0.0)
+    # Physics sees a floor and a ring of wall slabs standing on it; a mesh would collide as its
+    # convex hull. The floor reaches the slabs' inner faces (t / 2 inside the ring): an object
+    # dropped anywhere inside rests on the bowl, never on the table, and only the floor touches
+    # the table (slabs down to the table made 13 geoms' contacts, and bowls stepped ~10x slower).
     segments = 12
     rr = 0.78 * r
+    opening = 2 * (rr - t / 2)
+    b.geom(G.mjGEOM_CYLINDER, (opening / 2, t / 2), (0, 0, t / 2), p["body"], alpha=0.0)
     for k in range(segments):
         a = 2 * math.pi * k / segments
         b.geom(
             G.mjGEOM_BOX,
-            (t / 2, math.pi * rr / segments, h / 2),
-            (rr * math.cos(a), rr * math.sin(a), h / 2),
+            (t / 2, math.pi * rr / segments, (h - t) / 2),
+            (rr * math.cos(a), rr * math.sin(a), (h + t) / 2),
             p["body"],
             alpha=0.0,
             quat=_axis_quat("z", a),
         )
-    # The slabs' inner faces, t / 2 inside the ring, bound the opening (its inscribed circle).
-    opening = 2 * (rr - t / 2)
     return Footprint(r, h, walled_floor((opening, opening), t, h, round=True))
 
 

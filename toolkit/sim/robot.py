@@ -7,7 +7,11 @@ between the fingers 5 cm above their tips; its z axis points out of the
 hand, its y axis is the fingers' closing direction) by damped-least-squares
 IK and interpolated joint targets sent to the position actuators, stepping
 physics; the targets carry a gravity and joint-damping feed-forward so the
-stiff-but-finite servos track within about a millimetre.
+stiff-but-finite servos track within about a millimetre. A joint never moves
+faster than its servo can drive it against its damping (`SERVO_HEADROOM`):
+the Panda model's joints have a damping of 100 N m s/rad beside an 87 N m
+torque limit, so a motion at 1.6 rad/s saturated them, the arm sagged 25 cm
+below its planned path on long reaches and its wrist swept tall objects over.
 
 Frames and units: world frame, metres, radians; yaw is the angle of the
 closing (y) axis about world z, for a hand pointing straight down.
@@ -36,6 +40,8 @@ log = logging.getLogger(__name__)
 ARM_DOF = len(JOINT_NAMES)
 # How far a joint-space motion's hand may sag below both its ends before a straight line replaces it.
 MAX_DIP_M = 0.03
+# Share of a joint's torque limit its damping may take at the joint's top speed (the rest holds gravity).
+SERVO_HEADROOM = 0.8
 MAX_OPENING_M = 0.08
 # A comfortable configuration above the workspace, hand down: the IK's null-space goal.
 READY_QPOS = (0.0, -0.2, 0.0, -2.26, 0.0, 0.47, -0.785)
@@ -96,11 +102,12 @@ class Camera(Protocol):
 class MotionConfig:
     """Limits of the simulated controller.
 
-    speed_rad_s: joint-space speed of interpolated motions; min_duration_s:
-    shortest motion; settle_s: extra time allowed to converge after a motion's
-    last target; tolerance_rad: joint error counted as arrived; linear_step_m
-    and linear_speed_m_s: spacing of IK waypoints and top speed of
-    straight-line moves; gripper_s: time to open or close; noslip_iterations:
+    speed_rad_s: top joint speed of interpolated motions (lower for joints
+    whose servo cannot drive that speed against their damping,
+    `SERVO_HEADROOM`); min_duration_s: shortest motion; settle_s: extra time
+    allowed to converge after a motion's last target; tolerance_rad: joint
+    error counted as arrived; linear_step_m and linear_speed_m_s: spacing of
+    IK waypoints and top speed of straight-line moves; gripper_s: time to open or close; noslip_iterations:
     the least MuJoCo noslip-solver iterations the world is given (see
     `SimRobot`); hook_every_steps: physics steps between StepHook calls.
     """
@@ -166,6 +173,7 @@ class SimRobot:
         self._act = np.array([self._actuator_of(j.id) for j in joints])
         self._kp = model.actuator_gainprm[self._act[:ARM_DOF], 0].copy()
         self._damping = model.dof_damping[self._dadr[:ARM_DOF]].copy()
+        self._speed_cap = self._joint_speed_caps()
         self._site = model.site(ROBOT_PREFIX + END_EFFECTOR_SITE).id
         self._scratch = mujoco.MjData(model)
         self._steps = 0
@@ -174,6 +182,17 @@ class SimRobot:
         # (a teacup held across 6 cm slides out within 7 cm of lift); the noslip pass removes that creep.
         model.opt.noslip_iterations = max(int(model.opt.noslip_iterations), self.motion.noslip_iterations)
         self._q_target = world.data.qpos[self._qadr[:ARM_DOF]].copy()
+
+    def _joint_speed_caps(self) -> np.ndarray:
+        """(7,) top speed per arm joint (rad/s): `speed_rad_s`, or less where the damping torque at that
+        speed would take more than `SERVO_HEADROOM` of the actuator's torque limit."""
+        model = self.world.model
+        limits = np.abs(model.actuator_forcerange[self._act[:ARM_DOF]]).max(axis=1)
+        limited = model.actuator_forcelimited[self._act[:ARM_DOF]].astype(bool) & (limits > 0)
+        caps = np.full(ARM_DOF, self.motion.speed_rad_s)
+        damped = limited & (self._damping > 0)
+        caps[damped] = np.minimum(caps[damped], SERVO_HEADROOM * limits[damped] / self._damping[damped])
+        return caps
 
     def _actuator_of(self, joint_id: int) -> int:
         model = self.world.model
@@ -349,9 +368,10 @@ class SimRobot:
         """
         path = np.clip(path, self._range[:, 0], self._range[:, 1])
         segments = len(path) - 1
-        travel = float(np.max(np.abs(np.diff(path, axis=0)).sum(axis=0))) if segments else 0.0
-        # Smoothstep peaks at 1.5x the mean speed.
-        duration = max(self.motion.min_duration_s, min_duration_s, 1.5 * travel / self.motion.speed_rad_s)
+        travel = np.abs(np.diff(path, axis=0)).sum(axis=0) if segments else np.zeros(ARM_DOF)
+        # Smoothstep peaks at 1.5x the mean speed; the slowest joint for its travel sets the pace.
+        slowest = float(np.max(1.5 * travel / self._speed_cap))
+        duration = max(self.motion.min_duration_s, min_duration_s, slowest)
         dt = self.world.model.opt.timestep
         steps = max(1, round(duration / dt))
         for k in range(1, steps + 1):

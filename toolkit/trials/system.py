@@ -10,11 +10,15 @@ Choices, following the paper (Sec. III-B, III-C) where it speaks:
   (`TypedPhrase.proposal_index`); the skills grasp that proposal's mask.
 - Roles: the object to pick comes from a `src` phrase, the place from a
   `dst` phrase, the most probable (I-MDETR's phrase score) when there are
-  several. A `name` takes the role that no typed phrase filled; two names
-  take the roles in text order (the object first). The paper reads "src or
-  name" for both roles, which gives one name both roles when the sentence
-  holds two names; the learned role of a name is not in this checkpoint, so
-  a destination-first sentence with two names is read the wrong way round.
+  several. A `name` fills a role no typed phrase filled, by the role
+  I-MDETR's role head gives it (`TypedPhrase.role`): one free role goes to
+  the name most probably in it; two free roles go to the two names whose
+  joint probability (product) is highest, so two names never share a role
+  and "Юлий needs Ian" puts Ian on Юлий. The paper reads "src or name" for
+  both roles, which gives one name both roles when the sentence holds two.
+  Only a checkpoint without the role head falls back to text order (the
+  object first), which reads a destination-first sentence the wrong way
+  round.
 - A name's object is the matcher's most matched proposal (the paper's
   rule, `match_rule = "most_matched"`); `"threshold"` instead stops with
   "not found" when the matcher's own threshold is not reached.
@@ -106,12 +110,28 @@ def assign_roles(phrases: Sequence[TypedPhrase]) -> dict[str, TypedPhrase | None
     roles = {"src": best("src"), "dst": best("dst")}
     names = sorted((p for p in phrases if p.entity_type == "name"), key=lambda p: p.start)
     free = [role for role in ("src", "dst") if roles[role] is None]
-    if len(free) == 1 and names:
-        roles[free[0]] = max(names, key=lambda p: p.score)
-    elif len(free) == 2:
-        for role, phrase in zip(free, names, strict=False):
-            roles[role] = phrase
-    return roles
+    if not names or not free:
+        return roles
+    if len(free) == 1:
+        roles[free[0]] = max(names, key=lambda p: (role_probability(p, free[0]), p.score))
+        return roles
+    if any(p.role is None for p in names):  # a checkpoint without the role head: text order
+        roles["src"], roles["dst"] = names[0], names[1] if len(names) > 1 else None
+        return roles
+    pairs = [(a, b) for a in names for b in names if a is not b]
+    if not pairs:  # one name for two roles: it takes the role it is most probably in
+        (only,) = names
+        roles["dst" if role_probability(only, "dst") > 0.5 else "src"] = only
+        return roles
+    src, dst = max(pairs, key=lambda ab: role_probability(ab[0], "src") * role_probability(ab[1], "dst"))
+    return {"src": src, "dst": dst}
+
+
+def role_probability(phrase: TypedPhrase, role: str) -> float:
+    """The role head's probability that a phrase plays `role` ("src" or "dst")."""
+    if phrase.role is None:
+        return 0.5
+    return phrase.role_score if phrase.role == role else 1.0 - phrase.role_score
 
 
 class System:
