@@ -1,6 +1,8 @@
-<!-- nametk review config, version 1 (toolkit/annotate/configs.py names every tag below).
+<!-- nametk review config, version 2 (toolkit/annotate/configs.py names every tag below).
      One task per trial (or per instruction of a dataset): the instruction, the image of the view it
-     was given for, and I-MDETR's reading as a prediction to correct. -->
+     was given for, and I-MDETR's reading as a prediction to correct. A trial that no physics judged
+     (imported from a real robot) also asks for its outcome: the choices come from the task's
+     `outcomes` (success and the failure kinds of its trial kind); other tasks list none. -->
 <View>
   <Header value="$title"/>
   <Image name="image" value="$image" zoom="true" zoomControl="true" rotateControl="false"/>
@@ -32,6 +34,8 @@
     <Choice value="multiple_candidates"/>
     <Choice value="incorrect_reference"/>
   </Choices>
+  <Header value="$outcome_prompt" size="5"/>
+  <Choices name="outcome" toName="instruction" choice="single" showInline="true" value="$outcomes"/>
   <View visibleWhen="choice-selected" whenTagName="ambiguity"
         whenChoiceValue="multiple_candidates,incorrect_reference">
     <Header value="Ambiguous: draw the src / dst (or object_to_be_named) box on the object you guess was meant, and a candidate box on each other object the phrase could mean." size="6"/>

@@ -160,3 +160,55 @@ def test_a_phrase_selected_in_the_browser_comes_back_at_its_python_offsets(
     assert (label.spans[0].start, label.spans[0].end, label.spans[0].text) == (start, start + len(dst), dst)
     # What Label Studio 1.23.2 itself saved: code points (a UTF-16 count would be one more per emoji).
     assert (raw["start"], raw["end"]) == (start, start + len(dst))
+
+
+def _choices(page: Any) -> set[str]:
+    """The choices the labeling interface offers (each Choice is a checkbox named by its value)."""
+    return set(page.eval_on_selector_all("input.ant-checkbox-input", "els => els.map(e => e.name)"))
+
+
+def _headings(page: Any) -> list[str]:
+    return list(page.eval_on_selector_all("h1, h2, h3, h4, h5, h6", "els => els.map(e => e.innerText)"))
+
+
+def test_a_real_trials_task_asks_for_its_outcome_and_a_simulated_one_does_not(
+    page: Any,
+    label_studio: LabelStudioSession,
+    admin: Connection,
+    tmp_path_factory: pytest.TempPathFactory,
+    multilingual_dataset: Path,
+) -> None:
+    from tests.ros2.annotator import NAMING_TEXT, imported_paper_run
+    from toolkit.annotate.push import OUTCOME_QUESTION
+    from toolkit.annotate.schema import NAMING_FAILURES
+    from toolkit.language.records import AMBIGUITY_LABELS, INSTRUCTION_CLASSES
+
+    asked = {*INSTRUCTION_CLASSES, *AMBIGUITY_LABELS}
+    run = imported_paper_run(tmp_path_factory.mktemp("browser-real"))
+    push(admin, run, files_root=label_studio.files_root, progress=False)
+    project = find_project(admin, "review", run)
+    assert project is not None
+    task = next(t for t in admin.tasks(project) if t["data"]["nametk_key"] == "bag-t000")
+    _open(page, admin.url, project.id, task["id"])
+    assert _choices(page) == asked | {"success", *NAMING_FAILURES}
+    assert OUTCOME_QUESTION in _headings(page)
+    for choice in ("naming-object", "unambiguous", "wrong name"):
+        page.locator("label", has=page.locator(f'input[name="{choice}"]')).click()
+    page.get_by_text("Submit", exact=True).click()
+    deadline = time.monotonic() + 30
+    saved: list[dict[str, Any]] = []
+    while time.monotonic() < deadline and not saved:
+        for entry in admin.export(project):
+            if entry["id"] == task["id"] and entry["annotations"]:
+                saved = entry["annotations"][0]["result"]
+        time.sleep(0.5)
+    label = parse_review(saved, text=NAMING_TEXT, view="front", image_size=(640, 480))
+    assert (label.instruction_class, label.outcome) == ("naming-object", "wrong name")
+    # A simulated instruction's task lists no outcome and asks no question about one.
+    push(admin, multilingual_dataset, files_root=label_studio.files_root, progress=False)
+    simulated = find_project(admin, "review", multilingual_dataset)
+    assert simulated is not None
+    other = next(t for t in admin.tasks(simulated) if t["data"]["nametk_key"] == "ml-0")
+    _open(page, admin.url, simulated.id, other["id"])
+    assert _choices(page) == asked
+    assert not any(h.startswith("Outcome") for h in _headings(page)), _headings(page)

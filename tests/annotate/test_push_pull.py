@@ -67,6 +67,7 @@ def test_the_prediction_is_the_systems_reading_and_the_image_is_served(
     task = tasks["t0-w00"]
     data = task["data"]
     assert isinstance(data, dict) and data["text"] == "put Bob on the wooden tray"
+    assert data["outcomes"] == [] and data["outcome_prompt"] == ""  # physics judged it: no outcome asked
     project = find_project(admin, "review", recorded_run)
     assert project is not None
     (pred,) = [p for p in admin.predictions(project) if p["task"] == task["id"]]

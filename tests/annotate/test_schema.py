@@ -7,7 +7,14 @@ import dataclasses
 import pytest
 
 from toolkit.annotate.configs import ANNOTATIONS_DIR
-from toolkit.annotate.schema import CollectedLabel, LabeledBox, LabeledSpan, ReviewLabel, Revision
+from toolkit.annotate.schema import (
+    SCHEMA_VERSION,
+    CollectedLabel,
+    LabeledBox,
+    LabeledSpan,
+    ReviewLabel,
+    Revision,
+)
 from toolkit.errors import AnnotationError
 
 TEXT = "put 🦔 Ёжик on the 杯子"
@@ -53,8 +60,8 @@ def test_an_inverted_box_and_a_newer_schema_are_refused() -> None:
     with pytest.raises(AnnotationError, match="x1 > x0"):
         LabeledBox("dst", (10, 10, 5, 20))
     raw = Revision("t1", "a", 1, "review", _label()).to_dict()
-    with pytest.raises(AnnotationError, match="schema version 2"):
-        Revision.from_dict({**raw, "schema_version": 2})
+    with pytest.raises(AnnotationError, match=f"schema version {SCHEMA_VERSION + 1}"):
+        Revision.from_dict({**raw, "schema_version": SCHEMA_VERSION + 1})
 
 
 def test_the_schema_document_names_every_field() -> None:
@@ -69,3 +76,39 @@ def test_the_schema_document_names_every_field() -> None:
     }
     missing = [k for k in sorted(keys) if f"`{k}`" not in doc]
     assert not missing, f"annotations/SCHEMA.md does not document {missing}"
+
+
+def test_an_outcome_round_trips_and_an_unknown_one_is_refused() -> None:
+    judged = dataclasses.replace(_label(), outcome="grasp failed")
+    assert Revision.from_dict(Revision("t1", "a", 1, "review", judged).to_dict()).label == judged
+    with pytest.raises(AnnotationError, match="unknown outcome 'it fell over'"):
+        dataclasses.replace(_label(), outcome="it fell over")
+
+
+def test_a_version_1_revision_reads_as_one_whose_outcome_was_not_marked() -> None:
+    raw = Revision("t1", "a", 1, "review", _label()).to_dict()
+    del raw["label"]["outcome"]
+    old = Revision.from_dict({**raw, "schema_version": 1})
+    assert old.label.outcome is None and old.label == _label()
+
+
+def _judged_reasons(module: str, function: str) -> list[str]:
+    """The reasons a judge's `first_failure` list names, in its order, read from its source."""
+    import ast
+    import inspect
+    from importlib import import_module
+
+    tree = ast.parse(inspect.getsource(getattr(import_module(module), function)))
+    call = next(
+        n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "first_failure"
+    )
+    assert isinstance(call.args[0], ast.List)
+    return [ast.literal_eval(pair.elts[0]) for pair in call.args[0].elts]  # type: ignore[attr-defined]
+
+
+def test_the_outcomes_a_person_marks_are_the_judges_reasons_in_pipeline_order() -> None:
+    from toolkit.annotate.schema import MANIPULATION_FAILURES, NAMING_FAILURES, outcomes_of
+
+    assert list(MANIPULATION_FAILURES) == _judged_reasons("toolkit.trials.manipulation", "judge_manipulation")
+    assert list(NAMING_FAILURES) == _judged_reasons("toolkit.trials.naming", "_verdict")
+    assert outcomes_of("naming") == ("success", *NAMING_FAILURES)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.ros2.annotator import NAMING_TEXT, PLACE_TEXT, paper_scenes
 from toolkit.ros2.sim_bag import (
     ALIGNED_DEPTH_INFO_TOPIC,
     ALIGNED_DEPTH_TOPIC,
@@ -25,19 +26,10 @@ from toolkit.ros2.sim_bag import (
 )
 from toolkit.sim.scene import SceneSpec
 
-NAMING_TEXT = "The nickname of it is RainbowPup."
-PLACE_TEXT = "pick up RainbowPup and place it on the box."
-
 
 @pytest.fixture(scope="session")
 def scenes() -> tuple[SceneSpec, SceneSpec]:
-    from toolkit.sim.catalog import default_catalog
-    from toolkit.sim.scene import sample_scene
-
-    catalog = default_catalog()
-    alone = sample_scene(3, catalog, n_objects=1, scene_id="naming")
-    table = sample_scene(4, catalog, n_objects=6, include=[alone.catalog_ids[0]], scene_id="table")
-    return alone, table
+    return paper_scenes()
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,7 @@ from toolkit.errors import AnnotationError
 ANNOTATIONS_DIR = Path(__file__).resolve().parent.parent.parent / "annotations"
 REVIEW_CONFIG = "review.xml"
 COLLECTION_CONFIG = "collection.xml"
-CONFIG_VERSION = 1
+CONFIG_VERSION = 2  # of review.xml (2: the outcome of trials nobody judged); collection.xml is 1
 
 # review.xml
 IMAGE = "image"
@@ -24,6 +24,11 @@ ENTITIES = "entities"
 CLASS = "instruction_class"
 AMBIGUITY = "ambiguity"
 RELATION = "refers_to"
+# The outcome's choices come from the task (dynamic choices): an imported trial's task lists them, a
+# simulated trial's lists none, so only trials that no physics judged ask for one.
+OUTCOME = "outcome"
+OUTCOME_OPTIONS = "outcomes"  # task data: [{"value": ...}] for the Choices tag
+OUTCOME_PROMPT = "outcome_prompt"  # task data: the header above them ("" where none are asked)
 
 # collection.xml: one image and one RectangleLabels per camera, the written instruction
 COLLECTION_VIEWS = ("front", "back", "left", "right")

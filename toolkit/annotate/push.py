@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from toolkit.annotate.configs import COLLECTION_VIEWS, config_for
+from toolkit.annotate.configs import COLLECTION_VIEWS, OUTCOME_OPTIONS, OUTCOME_PROMPT, config_for
 from toolkit.annotate.connection import MARKER, Connection, Project
 from toolkit.annotate.results import review_result
 from toolkit.annotate.sources import (
@@ -35,6 +35,10 @@ from toolkit.errors import AnnotationError
 log = logging.getLogger(__name__)
 
 IMPORT_BATCH = 50
+OUTCOME_QUESTION = (
+    "Outcome (no physics judged this trial): success, or the first thing that went wrong, in the order "
+    "listed (watch the trial's film with `nametk view`)"
+)
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,9 @@ def review_task(item: ReviewItem, files_root: Path) -> dict[str, Any]:
         "view": item.view,
         "image": file_url(item.image, files_root),
         "image_size": list(item.image_size),
+        # Every review task has the fields the config reads; an empty list asks for no outcome.
+        OUTCOME_OPTIONS: [{"value": o} for o in item.outcomes],
+        OUTCOME_PROMPT: OUTCOME_QUESTION if item.outcomes else "",
         **item.meta,
     }
 

@@ -118,7 +118,12 @@ def review_result(label: ReviewLabel) -> list[dict[str, Any]]:
                     "labels": [configs.RELATION],
                 }
             )
-    for name, value in ((configs.CLASS, label.instruction_class), (configs.AMBIGUITY, label.ambiguity)):
+    choices = (
+        (configs.CLASS, label.instruction_class),
+        (configs.AMBIGUITY, label.ambiguity),
+        (configs.OUTCOME, label.outcome),
+    )
+    for name, value in choices:
         if value is not None:
             out.append(
                 {
@@ -209,6 +214,7 @@ def parse_review(items: Any, *, text: str, view: str, image_size: tuple[int, int
         ambiguity=_choice(items, configs.AMBIGUITY),
         spans=tuple(sorted(spans, key=lambda s: (s.start, s.end))),
         boxes=tuple(boxes),
+        outcome=_choice(items, configs.OUTCOME),
     )
 
 

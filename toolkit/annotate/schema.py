@@ -1,4 +1,4 @@
-"""The schema of what `nametk annotate pull` writes (version 1; annotations/SCHEMA.md documents it).
+"""The schema of what `nametk annotate pull` writes (version 2; annotations/SCHEMA.md documents it).
 
 A pull writes one revision per (item, annotator, Label Studio annotation) whenever that annotation
 is new or changed; revisions are never rewritten. A revision holds one label:
@@ -9,11 +9,16 @@ is new or changed; revisions are never rewritten. A revision holds one label:
   relation). The boxes labelled `src`, `dst`, `object_to_be_named` are the intended targets (for
   an ambiguous instruction, the annotator's guess); `candidate` boxes are other objects the
   phrase could mean.
+  A trial nobody judged (imported from a real robot) also gets its `outcome`: "success" or the
+  failure kind, one of the toolkit's reasons (`OUTCOMES`).
 - `CollectedLabel` (collection projects): an instruction written by the annotator for a scene,
   and its `src` / `dst` boxes in the view it was written for.
 
 Fields a person left empty are None (class, ambiguity): the evaluator then keeps the
-simulator's value for them.
+simulator's value for them. An imported trial without an outcome has SR unknown wherever its robot
+acted.
+
+Versions: 1 had no `outcome`; a version-1 revision reads as one whose outcome was not marked.
 """
 
 from __future__ import annotations
@@ -25,7 +30,28 @@ from typing import Any
 from toolkit.errors import AnnotationError
 from toolkit.language.records import AMBIGUITY_LABELS, ENTITY_TYPES, INSTRUCTION_CLASSES
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+SUCCESS = "success"
+# The failure kinds a person may mark, in pipeline order: the reasons of the toolkit's judges
+# (`toolkit.trials.manipulation.judge_manipulation`, `toolkit.trials.naming._verdict`; the schema
+# test checks that they agree).
+MANIPULATION_FAILURES = (
+    "wrong class",
+    "wrong phrases",
+    "wrong box",
+    "naming failed earlier",
+    "wrong match",
+    "grasp failed",
+    "place failed",
+)
+NAMING_FAILURES = ("wrong class", "no name", "wrong name", "no box", "wrong object")
+OUTCOMES = (SUCCESS, *dict.fromkeys((*MANIPULATION_FAILURES, *NAMING_FAILURES)))
+
+
+def outcomes_of(kind: str) -> tuple[str, ...]:
+    """The outcomes a person may mark for a trial of `kind` ("naming" or "manipulation")."""
+    return (SUCCESS, *(NAMING_FAILURES if kind == "naming" else MANIPULATION_FAILURES))
+
 TARGET_ROLES = ("src", "dst", "object_to_be_named")
 BOX_LABELS = (*TARGET_ROLES, "candidate")
 COLLECTED_ROLES = ("src", "dst")
@@ -115,9 +141,12 @@ class ReviewLabel:
     ambiguity: str | None
     spans: tuple[LabeledSpan, ...] = ()
     boxes: tuple[LabeledBox, ...] = ()
+    outcome: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "image_size", _image_size(self.image_size))
+        if self.outcome is not None and self.outcome not in OUTCOMES:
+            raise AnnotationError(f"unknown outcome {self.outcome!r} (known: {', '.join(OUTCOMES)})")
         if self.instruction_class is not None and self.instruction_class not in INSTRUCTION_CLASSES:
             raise AnnotationError(
                 f"unknown instruction class {self.instruction_class!r} "
@@ -169,6 +198,7 @@ class ReviewLabel:
             "spans": [s.to_dict() for s in self.spans],
             "boxes": [b.to_dict() for b in self.boxes],
             "target_guessed": self.target_guessed,
+            "outcome": self.outcome,
         }
 
     @classmethod
@@ -181,6 +211,7 @@ class ReviewLabel:
             ambiguity=raw.get("ambiguity"),
             spans=tuple(LabeledSpan.from_dict(s) for s in raw.get("spans", ())),
             boxes=tuple(LabeledBox.from_dict(b) for b in raw.get("boxes", ())),
+            outcome=raw.get("outcome"),  # absent in version 1
         )
 
 

@@ -5,7 +5,9 @@
   serves files, not MCAP); the prediction is the system's reading from the recording: I-MDETR's
   class and phrases on that view, and each role's chosen box (I-MDETR's for a typed phrase, the
   matcher's for a name), from `/imdetr/prediction` and `/trial/outcome`. Nothing of the
-  simulator's truth is sent.
+  simulator's truth is sent. A trial whose recorded outcome nobody judged (`success` null: one
+  imported from a real robot's bag) also asks the annotator for its outcome, among success and the
+  failure kinds of its trial kind (`schema.outcomes_of`).
 - A dataset (`manifest.json`): one item per instruction with its view's stored PNG; the
   prediction is the dataset's own labels (generated or imported), for a person to check.
 - Collection: one item per table scene and slot, with every view.
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from toolkit.annotate.schema import TARGET_ROLES, LabeledBox, LabeledSpan, ReviewLabel
+from toolkit.annotate.schema import TARGET_ROLES, LabeledBox, LabeledSpan, ReviewLabel, outcomes_of
 from toolkit.errors import AnnotationError
 
 IMAGES_DIR = "label_studio"
@@ -39,6 +41,7 @@ class ReviewItem:
     prediction: ReviewLabel | None = None
     model_version: str = ""
     score: float | None = None
+    outcomes: tuple[str, ...] = ()  # the outcomes to choose from ((): none is asked)
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,8 @@ def _trial_item(trial: Any, run_dir: Path) -> ReviewItem:
     prediction, score = _system_reading(trial, text, view, size)
     hashes = json.loads(meta.get("checkpoints") or "{}")
     version = " ".join(f"{k}:{str(v)[:10]}" for k, v in sorted(hashes.items()))
+    recorded: dict[str, Any] = next(iter(trial.json_messages("/trial/outcome")), {})
+    unjudged = "success" in recorded and recorded["success"] is None
     return ReviewItem(
         key=trial_id,
         text=text,
@@ -128,6 +133,7 @@ def _trial_item(trial: Any, run_dir: Path) -> ReviewItem:
         prediction=prediction,
         model_version=f"nametk system {version}".strip(),
         score=score,
+        outcomes=outcomes_of(str(meta["kind"])) if unjudged else (),
     )
 
 

@@ -128,6 +128,8 @@ class AnnotationStore:
             if before and not before.endswith("\n"):
                 before += "\n"
             _write_atomic(path, before + "\n".join(lines) + "\n")
+        if per_file:  # it holds revisions of this version now: older toolkits refuse it by its manifest
+            self.manifest["schema_version"] = SCHEMA_VERSION
         self.manifest.setdefault("pulls", []).append(
             {"at": stamp, "new": report.new, "revised": report.revised, "unchanged": report.unchanged}
         )

@@ -27,6 +27,15 @@ def evaluate(
     resim: Annotated[
         bool, typer.Option(help="re-simulate trials whose new targets differ from the recorded")
     ] = False,
+    annotations: Annotated[
+        Path | None,
+        typer.Option(
+            "--annotations",
+            help="people's labels (a folder `nametk annotate pull` wrote) that judge the trials they cover "
+            "(default: annotations/<RUN_DIR's folder name>/ under the working directory, when it exists "
+            "and belongs to the run)",
+        ),
+    ] = None,
     ablation: Annotated[
         str | None,
         typer.Option(
@@ -47,12 +56,18 @@ def evaluate(
     process and ambiguity, with n, k and 95% intervals; with vs without naming paired). Exits 1 when a
     recording could not be evaluated (the others are).
 
+    Where people annotated trials (`nametk annotate pull`), their labels judge those trials instead of
+    the simulator's truth; trials imported from a real robot are scored only from such labels (SR from
+    the annotated outcome). The summary says how many trials people's labels judged.
+
     With --ablation, each variant is evaluated into OUT/<variant>/ and OUT/ablation.md holds the table
     (SR with intervals per variant and condition, paired differences against the first variant).
 
     Example:
 
         nametk evaluate runs/demo --out runs/demo/eval --workers 2
+
+        nametk evaluate runs/robot --annotations annotations/robot --out runs/robot/eval
 
         nametk evaluate runs/demo --ablation views --out runs/demo/ablation-views
     """
@@ -69,6 +84,7 @@ def evaluate(
         matcher_dir=str((matcher or Path(dirs["matcher"])).resolve()),
         views=views,
         resim=resim,
+        annotations_dir=str(annotations.resolve()) if annotations is not None else "",
     )
     backend = chosen_backend(executor, ray_address)
     if ablation is not None:

@@ -110,4 +110,9 @@ def summary_lines(metrics: dict[str, Any]) -> list[str]:
             f"  with - without naming, {name:<11} {100 * p['difference']:+.1f} points "
             f"(95% CI {100 * low:+.1f} to {100 * high:+.1f}; McNemar p = {p['mcnemar_p']:.3g}; n = {p['n']})"
         )
+    people = metrics.get("annotated_by_people")
+    if people is not None:
+        by = ", ".join(f"{who} {n}" for who, n in people["by_annotator"].items())
+        where = f" ({by}; labels from {people['folder']})" if people["trials"] else ""
+        lines.append(f"  judged by people's labels: {people['trials']} of {metrics['trials']} trials{where}")
     return lines

@@ -16,8 +16,9 @@ SR of a replayed manipulation:
   (the one place the evaluator uses the simulator).
 
 A trial without `/ground_truth` (imported from a real robot's ROS 2 bag) is
-not scorable: its row has every metric and SR unknown (None), `gt_source`
-"none". The judge's truth comes from the trial's `/ground_truth` topic (the
+scored from a person's annotation of it (`toolkit.evaluate.imported`); without
+one it is not scorable: its row has every metric and SR unknown (None),
+`gt_source` "none". The judge's truth comes from the trial's `/ground_truth` topic (the
 simulator's boxes; `gt_source = "sim"` per trial), so boxes, not masks,
 decide which object a new target covers (the paper's IoU > 0.5 against the
 object's visible box).
@@ -40,6 +41,7 @@ from toolkit.sim.render import ObjectBox, ViewTruth
 
 if TYPE_CHECKING:
     from toolkit.annotate.labels import TrialAnnotation
+    from toolkit.evaluate.imported import EpisodeNaming
     from toolkit.model.records import Prediction
     from toolkit.recording.reader import TrialLog
     from toolkit.trials.records import TrialOutcome, TrialSpec
@@ -83,6 +85,7 @@ class ReplayTask:
 def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     """Replay a scene's trials in order (worker side): one row per trial, errors per file."""
     from toolkit.annotate.labels import load_annotations
+    from toolkit.evaluate.imported import EpisodeNaming
     from toolkit.matcher.matching import FewShotMatcher
     from toolkit.matcher.memory import ObjectMemory
     from toolkit.trials.run import _models
@@ -95,11 +98,18 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
         matcher = FewShotMatcher(embedder, memory) if task.condition == "with_naming" else None
         system = System(imdetr, matcher, match_rule=task.config.match_rule)
         named: dict[int, bool] = {}
+        episode = EpisodeNaming()  # what imported pick-and-place trials need of the naming trials
         rows = []
         for trial_id, kind, file in task.files:
             try:
                 row = _replay_file(
-                    Path(task.run_dir) / file, kind, system, named, task.config, annotations.get(trial_id)
+                    Path(task.run_dir) / file,
+                    kind,
+                    system,
+                    named,
+                    task.config,
+                    annotations.get(trial_id),
+                    episode=episode,
                 )
             except NametkError as exc:
                 row = {
@@ -121,15 +131,20 @@ def _replay_file(
     named: dict[int, bool],
     config: ReplayConfig,
     annotation: TrialAnnotation | None = None,
+    *,
+    episode: EpisodeNaming | None = None,
 ) -> dict[str, Any]:
     from toolkit.recording.reader import open_trial
 
     trial = open_trial(path)
     if "/ground_truth" not in trial.topic_counts():
-        # A trial that says it has no simulator truth (imported: `gt_source` in its metadata) is not
-        # scorable without a label; a simulated trial without its truth is a damaged recording.
+        # A trial that says it has no simulator truth (imported: `gt_source` in its metadata) is
+        # judged by a person's label or not at all; a simulated trial without its truth is damaged.
         if "gt_source" in trial.metadata:
-            return _unscorable_row(trial, kind, path)
+            from toolkit.evaluate.imported import EpisodeNaming, replay_imported
+
+            held = EpisodeNaming() if episode is None else episode
+            return replay_imported(trial, kind, path, system, config, annotation, held)
         raise _missing(path, "/ground_truth")
     spec = _spec_of(trial, path)
     truths = _truths(trial)
@@ -148,9 +163,35 @@ def _replay_file(
         targets = (outcome.details or {}).get("targets") or {}
         boxes = {role: t["box_xyxy"] for role, t in targets.items() if t is not None}
     recorded = _recorded_outcome(trial)
+    return trial_row(
+        spec,
+        outcome,
+        sr,
+        boxes,
+        truths,
+        recorded_success=bool(recorded["success"]),
+        recorded_reason=recorded["reason"],
+        gt_source=GT_SOURCE if annotation is None else annotation.gt_source,
+        path=path,
+    )
+
+
+def trial_row(
+    spec: TrialSpec,
+    outcome: TrialOutcome,
+    sr: bool | None,
+    boxes: dict[str, Any],
+    truths: dict[str, ViewTruth],
+    *,
+    recorded_success: bool | None,
+    recorded_reason: str,
+    gt_source: str,
+    path: Path,
+) -> dict[str, Any]:
+    """The evaluation table's row of a replayed trial (`sr` None: its outcome is unknown)."""
     return {
         "trial_id": spec.trial_id,
-        "kind": kind,
+        "kind": spec.kind,
         "condition": spec.condition,
         "instruction_id": spec.instruction_id,
         "pair_id": spec.pair_id,
@@ -167,11 +208,11 @@ def _replay_file(
         "success": sr,
         "reason": outcome.reason if sr is not None else "unknown",
         "naming_ok": outcome.naming_ok,
-        "recorded_success": bool(recorded["success"]),
-        "recorded_reason": recorded["reason"],
+        "recorded_success": recorded_success,
+        "recorded_reason": recorded_reason,
         "boxes": json.dumps(boxes),
         "gt_boxes": json.dumps(_true_boxes(spec, truths)),
-        "gt_source": GT_SOURCE if annotation is None else annotation.gt_source,
+        "gt_source": gt_source,
         "status": "evaluated",
         "error": "",
         "file": str(path),
