@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -112,3 +113,26 @@ def test_the_outcomes_a_person_marks_are_the_judges_reasons_in_pipeline_order() 
     assert list(MANIPULATION_FAILURES) == _judged_reasons("toolkit.trials.manipulation", "judge_manipulation")
     assert list(NAMING_FAILURES) == _judged_reasons("toolkit.trials.naming", "_verdict")
     assert outcomes_of("naming") == ("success", *NAMING_FAILURES)
+
+
+def test_a_folder_pulled_with_version_1_is_read_and_kept_as_it_was(tmp_path: Path) -> None:
+    import json
+
+    from toolkit.annotate.store import Candidate, open_store, read_store
+
+    open_store(tmp_path, kind="review", source="run:r", source_path="r", project={})
+    manifest = json.loads((tmp_path / "manifest.json").read_text(encoding="utf-8"))
+    (tmp_path / "manifest.json").write_text(json.dumps({**manifest, "schema_version": 1}), encoding="utf-8")
+    old = Revision("t1", "a", 1, "review", _label(), {"annotation": 1}).to_dict()
+    del old["label"]["outcome"]
+    before = json.dumps({**old, "schema_version": 1}) + "\n"
+    (tmp_path / "a.jsonl").write_text(before, encoding="utf-8")
+    store = read_store(tmp_path)
+    assert store.latest()["t1"]["a"].label.outcome is None
+    judged = dataclasses.replace(_label(), outcome="success")
+    report = store.add([Candidate("t1", "a", "review", judged, {"annotation": 1})])
+    assert report.revised == 1
+    after = (tmp_path / "a.jsonl").read_text(encoding="utf-8")
+    assert after.startswith(before) and json.loads(after.splitlines()[1])["schema_version"] == SCHEMA_VERSION
+    assert read_store(tmp_path).manifest["schema_version"] == SCHEMA_VERSION  # older toolkits refuse it now
+    assert read_store(tmp_path).latest()["t1"]["a"].label == judged
