@@ -101,7 +101,9 @@ class TrialRecorder:
             mujoco.mju_mat2Quat(quat_wxyz, world.data.site_xmat[site])
             writer.end_effector(world.data.site_xpos[site].copy(), quat_wxyz[[1, 2, 3, 0]], t)
             if state.time_ns >= next_frame[0]:
-                next_frame[0] = state.time_ns + period_ns
+                # On a fixed grid of sim time, not `now + period`: hooks come every 40 ms, so that
+                # would round every period up to the hook grid and film 2 Hz at 1.92.
+                next_frame[0] += period_ns * (1 + (state.time_ns - next_frame[0]) // period_ns)
                 writer.execution_frame(view, renderer.render_rgb(view, shadows=False), t)
 
         return hook, renderer
