@@ -14,7 +14,7 @@ import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from toolkit.errors import RecordingError
 from toolkit.recording import schema
 
 if TYPE_CHECKING:
+    from mcap.reader import McapReader
     from mcap.records import Attachment, Channel, Message, Metadata, Schema
     from mcap.summary import Summary
 
@@ -175,11 +176,9 @@ class TrialLog:
 
         Only chunks holding one of the topics are decompressed.
         """
-        from mcap.reader import SeekingReader
-
         wanted = None if topics is None else list(topics)
         with open(self.path, "rb") as f:
-            reader = SeekingReader(f)
+            reader = _summarised_reader(f, self._summary)
             try:
                 for sch, channel, message in reader.iter_messages(
                     topics=wanted, log_time_order=log_time_order
@@ -267,6 +266,18 @@ class TrialLog:
                         world_from_camera=got["pose"],
                         time_ns=got["time"],
                     )
+
+
+def _summarised_reader(stream: IO[bytes], summary: Summary) -> McapReader:
+    """An indexed reader that takes the summary already parsed: mcap's own parses it again for every
+    read (about 2 ms of pure Python for a trial's ~200 chunk indexes, more than reading a small topic)."""
+    from mcap.reader import SeekingReader
+
+    class KnownSummary(SeekingReader):
+        def get_summary(self) -> Summary:
+            return summary
+
+    return KnownSummary(stream)
 
 
 def open_trial(path: str | Path) -> TrialLog:
