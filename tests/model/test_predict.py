@@ -180,3 +180,29 @@ def test_a_prediction_survives_json(untrained_predictor: IMDETR, sample: Groundi
     np.testing.assert_array_equal(back.boxes_xyxy, pred.boxes_xyxy)
     np.testing.assert_array_equal(back.box_scores, pred.box_scores)
     assert back.boxes_xyxy.dtype == np.float32
+
+
+def test_reused_features_give_the_same_predictions_bit_for_bit(
+    untrained_predictor: IMDETR, sample_factory: Factory
+) -> None:
+    from toolkit.model.predict import FeatureMemo
+
+    a, b = sample_factory(2, 13)
+    reads = [(s, text) for s in (a, b) for text in (a.text, b.text)]
+
+    def predict_all() -> list[str]:
+        return [
+            json.dumps(untrained_predictor.predict(s.rgb, s.depth_m, text, s.proposals_xyxy).to_dict())
+            for s, text in reads
+        ]
+
+    plain = predict_all()
+    memo = FeatureMemo(max_images=1)
+    with untrained_predictor.reusing_features(memo):
+        reused = predict_all()
+    assert reused == plain
+    # a's image: computed, then reused for the second text; b's replaces it (one kept at most)
+    assert (memo.misses, memo.hits, len(memo.images)) == (2, 2, 1)
+    assert set(memo.texts) == {a.text, b.text}
+    untrained_predictor.predict(a.rgb, a.depth_m, a.text, a.proposals_xyxy)  # outside: not looked up
+    assert (memo.misses, memo.hits) == (2, 2)

@@ -12,8 +12,11 @@ Defined behaviour on awkward input:
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -28,6 +31,7 @@ from toolkit.model.features import (
     collate,
     compute_image_features,
     compute_text_features,
+    image_key,
     learned_query_inputs,
 )
 from toolkit.model.imdetr import IMDETRModel
@@ -51,6 +55,37 @@ def _in_worker(fn: TextFn, texts: Sequence[str], threads: int) -> list[TextFeatu
     # Inference mode and OpenMP's thread count are per thread: the worker sets both itself.
     with torch_threads(threads), torch.inference_mode():
         return fn(texts)
+
+
+@dataclass
+class FeatureMemo:
+    """Encoder outputs kept for reuse by one predictor (`IMDETR.reusing_features`).
+
+    images: backbone features by `image_key` (the RGB-D bytes and the input size), at most
+    `max_images`, the least recently used dropped first; texts: MiniLM features by string.
+    `hits` / `misses` count image look-ups. Each entry is computed alone, as a batch-1 `predict`
+    computes it, so a prediction made from reused features is the same, bit for bit.
+    """
+
+    max_images: int = 8
+    images: OrderedDict[str, ImageFeatures] = field(default_factory=OrderedDict)
+    texts: dict[str, TextFeatures] = field(default_factory=dict)
+    hits: int = 0
+    misses: int = 0
+
+    def image(self, key: str) -> ImageFeatures | None:
+        found = self.images.get(key)
+        if found is None:
+            self.misses += 1
+            return None
+        self.hits += 1
+        self.images.move_to_end(key)
+        return found
+
+    def keep_image(self, key: str, feats: ImageFeatures) -> None:
+        self.images[key] = feats
+        while len(self.images) > self.max_images:
+            self.images.popitem(last=False)
 
 
 class IMDETR:
@@ -106,6 +141,7 @@ class IMDETR:
         self.phrase_grammar = phrase_grammar
         self.stage_threads = stage_threads
         self._text_worker: ThreadPoolExecutor | None = None
+        self._memo: FeatureMemo | None = None
         self.proposal_fn = proposal_fn
         self.precision = resolve_precision(precision)
         # A frozen backbone never changes, so a BatchNorm-folded, channels_last copy
@@ -209,10 +245,28 @@ class IMDETR:
     # The stages of `predict_batch`, public for benchmarks and for callers that
     # reuse one image's features across instructions. Inputs are already checked.
 
+    @contextmanager
+    def reusing_features(self, memo: FeatureMemo) -> Iterator[FeatureMemo]:
+        """Inside, predictions take image and text features from `memo` where it has them, and keep
+        there those they compute (one image and one text at a time, as a batch-1 `predict` does): for
+        callers that read one image with several texts, or one text in several images (a replay)."""
+        before, self._memo = self._memo, memo
+        try:
+            yield memo
+        finally:
+            self._memo = before
+
     def encode(
         self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray], texts: Sequence[str]
     ) -> tuple[list[ImageFeatures], list[TextFeatures]]:
         """`image_features` and `text_features`, side by side when ``stage_threads`` is set."""
+        if self._memo is not None:
+            return self._encode_reusing(rgbs, depths_m, texts, self._memo)
+        return self._encode_all(rgbs, depths_m, texts)
+
+    def _encode_all(
+        self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray], texts: Sequence[str]
+    ) -> tuple[list[ImageFeatures], list[TextFeatures]]:
         if self.stage_threads is None:
             return self.image_features(rgbs, depths_m), self.text_features(texts)
         if self._text_worker is None:
@@ -221,6 +275,33 @@ class IMDETR:
             text_job = self._text_worker.submit(_in_worker, self.text_features, texts, self.stage_threads)
             images = self.image_features(rgbs, depths_m)
             return images, text_job.result()
+
+    def _encode_reusing(
+        self,
+        rgbs: Sequence[np.ndarray],
+        depths_m: Sequence[np.ndarray],
+        texts: Sequence[str],
+        memo: FeatureMemo,
+    ) -> tuple[list[ImageFeatures], list[TextFeatures]]:
+        """`encode` one sample at a time through `memo`; what it lacks is computed alone."""
+        images, text_feats = [], []
+        for rgb, depth, text in zip(rgbs, depths_m, texts, strict=True):
+            key = image_key(rgb, depth, self.config.input_hw)
+            image, known = memo.image(key), memo.texts.get(text)
+            if image is None and known is None:
+                (image,), (known,) = self._encode_all([rgb], [depth], [text])
+            elif image is None:
+                with torch_threads(self.stage_threads or 0):
+                    (image,) = self.image_features([rgb], [depth])
+            elif known is None:
+                with torch_threads(self.stage_threads or 0):
+                    (known,) = self.text_features([text])
+            assert image is not None and known is not None
+            memo.keep_image(key, image)
+            memo.texts[text] = known
+            images.append(image)
+            text_feats.append(known)
+        return images, text_feats
 
     def image_features(
         self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray]
