@@ -5,6 +5,9 @@ The recordings, not the simulator, are the input: each trial's observation
 the same system code a live trial runs (`toolkit.trials.system`), under
 the checkpoints being scored. With naming, a table scene's naming trials are
 replayed first and fill a fresh memory; its manipulation trials then use it.
+The trials of a task share the work done on each distinct observation
+(`toolkit.evaluate.reuse`: proposals, image features, candidate embeddings),
+which changes no output.
 
 SR of a replayed manipulation:
 - the system does not act (another class, a role without a phrase, a name it
@@ -42,7 +45,9 @@ from toolkit.sim.render import ObjectBox, ViewTruth
 if TYPE_CHECKING:
     from toolkit.annotate.labels import TrialAnnotation
     from toolkit.evaluate.imported import EpisodeNaming
+    from toolkit.evaluate.reuse import SharedLooks
     from toolkit.model.records import Prediction
+    from toolkit.perception.observation import Observation
     from toolkit.recording.reader import TrialLog
     from toolkit.trials.records import TrialOutcome, TrialSpec
     from toolkit.trials.system import Seen, System, Target
@@ -86,6 +91,7 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     """Replay a scene's trials in order (worker side): one row per trial, errors per file."""
     from toolkit.annotate.labels import load_annotations
     from toolkit.evaluate.imported import EpisodeNaming
+    from toolkit.evaluate.reuse import SharedEmbeddings, SharedLooks
     from toolkit.matcher.matching import FewShotMatcher
     from toolkit.matcher.memory import ObjectMemory
     from toolkit.trials.run import _models
@@ -95,22 +101,26 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     folder = task.config.annotations_dir
     annotations = load_annotations(Path(task.run_dir), Path(folder)) if folder else {}
     with ObjectMemory(":memory:") as memory:
-        matcher = FewShotMatcher(embedder, memory) if task.condition == "with_naming" else None
+        shared = SharedEmbeddings(embedder)  # a view's candidate crops embedded once (reuse.py)
+        matcher = FewShotMatcher(shared, memory) if task.condition == "with_naming" else None
         system = System(imdetr, matcher, match_rule=task.config.match_rule)
         named: dict[int, bool] = {}
+        looks = SharedLooks()  # each distinct observation perceived and encoded once (reuse.py)
         episode = EpisodeNaming()  # what imported pick-and-place trials need of the naming trials
         rows = []
         for trial_id, kind, file in task.files:
             try:
-                row = _replay_file(
-                    Path(task.run_dir) / file,
-                    kind,
-                    system,
-                    named,
-                    task.config,
-                    annotations.get(trial_id),
-                    episode=episode,
-                )
+                with looks.trial(imdetr):
+                    row = _replay_file(
+                        Path(task.run_dir) / file,
+                        kind,
+                        system,
+                        named,
+                        task.config,
+                        annotations.get(trial_id),
+                        episode=episode,
+                        looks=looks,
+                    )
             except NametkError as exc:
                 row = {
                     "trial_id": trial_id,
@@ -121,6 +131,12 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
                 }
             row.setdefault("table_scene_id", task.table_scene_id)
             rows.append(row)
+        log.debug(
+            "%s: %d observations perceived, %d reused; image features %d computed, %d reused; "
+            "candidate crops embedded %d times, reused %d",
+            task.name, looks.perceived, looks.reused, looks.image_misses, looks.image_hits,
+            shared.computed, shared.reused,
+        )
         return rows
 
 
@@ -133,6 +149,7 @@ def _replay_file(
     annotation: TrialAnnotation | None = None,
     *,
     episode: EpisodeNaming | None = None,
+    looks: SharedLooks | None = None,
 ) -> dict[str, Any]:
     from toolkit.recording.reader import open_trial
 
@@ -153,13 +170,13 @@ def _replay_file(
 
         spec, truths = annotated(spec, truths, annotation)
     if kind == "naming":
-        outcome, boxes = _replay_naming(trial, spec, system, truths, config)
+        outcome, boxes = _replay_naming(trial, spec, system, truths, config, looks=looks)
         shows = trial.metadata.get("shows_index") or spec.instruction.get("meta", {}).get("shows_index")
         if shows not in (None, ""):
             named[int(shows)] = outcome.success
         sr: bool | None = outcome.success
     else:
-        outcome, sr = _replay_manipulation(trial, spec, system, truths, named, config)
+        outcome, sr = _replay_manipulation(trial, spec, system, truths, named, config, looks=looks)
         targets = (outcome.details or {}).get("targets") or {}
         boxes = {role: t["box_xyxy"] for role, t in targets.items() if t is not None}
     recorded = _recorded_outcome(trial)
@@ -320,11 +337,16 @@ def _null_recorder() -> Any:
 
 
 def _replay_naming(
-    trial: TrialLog, spec: TrialSpec, system: System, truths: dict[str, ViewTruth], config: ReplayConfig
+    trial: TrialLog,
+    spec: TrialSpec,
+    system: System,
+    truths: dict[str, ViewTruth],
+    config: ReplayConfig,
+    *,
+    looks: SharedLooks | None = None,
 ) -> tuple[TrialOutcome, dict[str, Any]]:
     """The naming verdict, and the box the model chose in the instruction's own view."""
     from toolkit.trials.naming import name_and_judge, naming_views
-    from toolkit.trials.system import perceive
 
     observations = trial.observations()
     views = [v for v in naming_views(spec.instruction["view"], 4) if v in observations]
@@ -332,7 +354,7 @@ def _replay_naming(
         views = views[: config.views]
     looked = []
     for view in views:
-        seen = perceive(observations[view])
+        seen = _perceived(observations[view], looks)
         looked.append((seen, truths[view], system.read(seen, spec.instruction["text"])))
     outcome = name_and_judge(spec, system, _null_recorder(), looked)
     if not looked:
@@ -358,17 +380,18 @@ def _replay_manipulation(
     truths: dict[str, ViewTruth],
     named: dict[int, bool],
     config: ReplayConfig,
+    *,
+    looks: SharedLooks | None = None,
 ) -> tuple[TrialOutcome, bool | None]:
     from toolkit.sim.pickplace import PickPlaceOutcome
     from toolkit.trials.manipulation import acts, judge_manipulation, naming_dependency
     from toolkit.trials.observe import target_payload
-    from toolkit.trials.system import perceive
 
     instruction = spec.parsed
     naming_ok = naming_dependency(spec, named)
     view = instruction.view
     truth = truths[view]
-    seen = perceive(trial.observations()[view])
+    seen = _perceived(trial.observations()[view], looks)
     plan = system.plan(seen, instruction.text)
     targets = {"src": plan.src, "dst": plan.dst}
     recorded = _recorded_outcome(trial)
@@ -394,6 +417,13 @@ def _replay_manipulation(
         return outcome, outcome.success
     judged = {r: target_payload(t, _covered_by_box(t, seen, truth)) for r, t in targets.items()}
     return judge_manipulation(instruction, plan, judged, truth, None, naming_ok), None
+
+
+def _perceived(observation: Observation, looks: SharedLooks | None) -> Seen:
+    """The observation's proposals: the task's shared ones where the replay has them."""
+    from toolkit.trials.system import perceive
+
+    return perceive(observation) if looks is None else looks.seen(observation)
 
 
 def _covered_by_box(target: Target | None, seen: Seen, truth: ViewTruth) -> int | None:
