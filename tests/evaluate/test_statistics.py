@@ -59,3 +59,17 @@ def test_paired_bootstrap_brackets_the_difference_and_is_seeded() -> None:
     assert paired_bootstrap(a, b, seed=3) == paired_bootstrap(a, b, seed=3)
     with pytest.raises(ValueError, match="differ in length"):
         compare_paired(a, b[:10])
+
+
+@pytest.mark.parametrize(("n", "resamples"), [(1, 10_000), (7, 10_000), (301, 10_000), (600, 1_001)])
+def test_the_bootstrap_in_blocks_draws_what_one_draw_of_all_would(n: int, resamples: int) -> None:
+    import numpy as np
+
+    from toolkit.evaluate.statistics import paired_bootstrap
+
+    rng = np.random.default_rng(n)
+    a, b = list(rng.random(n) < 0.5), list(rng.random(n) < 0.6)
+    diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    draw = np.random.default_rng(4).integers(0, n, size=(resamples, n))
+    low, high = np.percentile(diff[draw].mean(axis=1), [2.5, 97.5])
+    assert paired_bootstrap(a, b, resamples=resamples, seed=4) == (float(low), float(high))

@@ -11,6 +11,10 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 Z_95 = 1.959963984540054
+# Bootstrap resamples drawn at a time: 500 x n indices, not 10,000 x n (96 MB for 600 pairs), so an
+# evaluation's memory does not grow with its trials. Even, so that blocks draw the very numbers one
+# draw of all would (numpy's bounded integers use 64-bit words two at a time within a call).
+_RESAMPLE_BLOCK = 500
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,10 @@ def paired_bootstrap(
         return (float("nan"), float("nan"))
     diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
     rng = np.random.default_rng(seed)
-    means = diff[rng.integers(0, len(diff), size=(resamples, len(diff)))].mean(axis=1)
+    means = np.empty(resamples)
+    for start in range(0, resamples, _RESAMPLE_BLOCK):
+        rows = min(_RESAMPLE_BLOCK, resamples - start)
+        means[start : start + rows] = diff[rng.integers(0, len(diff), size=(rows, len(diff)))].mean(axis=1)
     low, high = np.percentile(means, [2.5, 97.5])
     return (float(low), float(high))
 
