@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 RUN_INDEX = "trials.parquet"
 TRIALS_DIR = "trials"
+# How long a trial's recording may take to reach a viewer before we let go of it.
+FLUSH_TIMEOUT_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -192,7 +194,10 @@ class GrpcSink:
         rec.connect_grpc(self.url)
 
     def detach(self, rec: rr.RecordingStream) -> None:
-        pass
+        # Deliver and let go now: a stream still connected when the viewer stops (Ctrl-C) would try
+        # to flush into a closed socket at exit and hold the process up.
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        rec.disconnect()
 
 
 class RrdPipe:
@@ -254,6 +259,11 @@ def spawn_viewer(
         url = f"rerun+http://{serve.LOOPBACK}:{grpc_port}/proxy"
         return play(sources, GrpcSink(url), point_stride=point_stride, on_trial=on_trial)
     with serve.native_viewer(grpc_port=grpc_port).start() as proc:
-        report = play(sources, GrpcSink(proc.proxy_url), point_stride=point_stride, on_trial=on_trial)
+        try:
+            report = play(sources, GrpcSink(proc.proxy_url), point_stride=point_stride, on_trial=on_trial)
+        except RuntimeError as exc:  # the SDK's "connection severed": the viewer died after it listened
+            raise proc.exited_error() or exc from exc
+        if (error := proc.exited_error()) is not None:
+            raise error
         proc.detach()
     return report

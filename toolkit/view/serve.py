@@ -164,6 +164,12 @@ class RerunProcess:
     def running(self) -> bool:
         return self._proc is not None and self._proc.poll() is None
 
+    def exited_error(self) -> ViewerError | None:
+        """The error to raise when the child has exited (None while it runs): its code and last lines."""
+        if self._proc is None or self._proc.poll() is None:
+            return None
+        return ViewerError(f"{self.what} exited with code {self._proc.returncode}: {self.output_tail()}")
+
     def output_tail(self, n_lines: int = 4) -> str:
         """The child's last lines of output (colour codes removed)."""
         try:
