@@ -396,9 +396,10 @@ def _replay_manipulation(
     targets = {"src": plan.src, "dst": plan.dst}
     recorded = _recorded_outcome(trial)
     rec_targets = (recorded.get("details") or {}).get("targets") or {}
-    if not acts(plan, instruction):
+    if not acts(plan, instruction):  # the robot does not move: the verdict is known, as in a live trial
         judged = {r: target_payload(t, _covered_by_box(t, seen, truth)) for r, t in targets.items()}
-        return judge_manipulation(instruction, plan, judged, truth, None, naming_ok), None
+        outcome = judge_manipulation(instruction, plan, judged, truth, None, naming_ok)
+        return outcome, outcome.success
     # The recorded physics judged the pair it was given; an annotation may name another pair.
     episode = (recorded.get("details") or {}).get("episode") or {}
     pair = (instruction.src_index, instruction.dst_index)
