@@ -89,7 +89,10 @@ def test_serve_answers_on_loopback_and_leaves_nothing_running(
         for p in (port, grpc):
             assert _listening(p) == ["0100007F"], f"port {p} listens on 127.0.0.1 only"
         os.kill(proc.pid, stop_with)
-        assert proc.wait(timeout=60) == 0
+        # Drain both pipes while waiting: Rerun's SDK logs to stderr as its streams close, and a child
+        # blocked on a full pipe would look like one that ignored the signal.
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, (out, err[-2000:])
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
