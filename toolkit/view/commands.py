@@ -86,7 +86,9 @@ def _serve(sources: list[TrialSource], *, port: int, grpc_port: int | None, poin
     from toolkit.view import playback
     from toolkit.view import serve as serving
 
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    # Our own handler for both: a library loaded on the way (Rerun's SDK) may replace Python's
+    # default SIGINT handler, and Ctrl-C must still stop the viewer.
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     report: PlayReport | None = None
     try:
         with serving.web_viewer(web_port=port, grpc_port=grpc_port).start() as proc:
@@ -101,7 +103,8 @@ def _serve(sources: list[TrialSource], *, port: int, grpc_port: int | None, poin
     except KeyboardInterrupt:
         typer.echo("stopped")
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if report is not None:
         _finish(report)
 
