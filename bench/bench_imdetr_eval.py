@@ -373,9 +373,11 @@ def main() -> None:
             ]
         ),
     }
+    # One file per kind of run: a single eval set keeps the plain name, a committed set its own.
+    single = next(iter(sets)) if len(paths) == 1 and is_instruction_set(paths[0]) else ""
     suffix = (
         ("" if args.precision == "fp32" else f"_{args.precision}")
-        + ("_pooled" if len(paths) > 1 else "")
+        + ("_pooled" if len(paths) > 1 else f"_{single}" if single else "")
         + ("_stress" if args.stress else "")
     )
     path = write_result(f"imdetr_eval_{args.condition}{suffix}", result)

@@ -19,8 +19,8 @@ from toolkit.evaluate.grounding_sets import rate_table, score_dataset
 
 GUARD = Path(__file__).resolve().parents[1] / "data" / "guard_set"
 # Measured with the shipped checkpoint: 58 of the 68 unambiguous instructions with a target
-# (85.3%; `python -m bench.bench_imdetr_eval --data tests/data/guard_set`, in
-# bench/results/imdetr_eval_without_naming_stress.json under sets.guard_set). The figure is
+# (85.3%; `python -m bench.bench_imdetr_eval --data tests/data/guard_set`,
+# bench/results/imdetr_eval_without_naming_guard_set.json). The figure is
 # deterministic (fp32, proposals from the same rendered pixels), so only a change to the model,
 # the proposals, the rendering or the scoring moves it; the floor sits two groundings under it
 # (56/68 = 82.4% passes, 55/68 fails) to leave room for float differences between CPUs.
