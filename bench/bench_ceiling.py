@@ -12,11 +12,17 @@ its 95% Wilson interval); the planned stress share of awkward destinations
     nice -n 10 python -m bench.bench_ceiling --seed 301 --seed 302 --workers 2
 
 `--limit N` runs the first N instructions of each eval set (for development).
+Each finished episode is appended to `<data-root>/<name>.episodes.jsonl`; the
+same command again runs only the episodes not there yet (a long run on
+shared cores can be stopped and resumed), and `--summary-only` writes the
+result of what is there.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import json
 import statistics
 import time
 from collections.abc import Sequence
@@ -169,28 +175,39 @@ def main() -> None:
     parser.add_argument("--limit", type=int, default=None, help="first N instructions per eval set")
     parser.add_argument("--workers", type=int, default=2, help="episode processes")
     parser.add_argument("--name", default="ceiling", help="result file name under bench/results/")
+    parser.add_argument("--summary-only", action="store_true", help="summarise the episodes run so far")
     args = parser.parse_args()
     from toolkit.executor import make_executor
 
     seeds = args.seeds or [301, 302]
-    episodes = [e for seed in seeds for e in episodes_of(args.data_root, seed, args.limit)]
-    rows: list[dict[str, Any]] = []
+    per_seed = [episodes_of(args.data_root, seed, args.limit) for seed in seeds]
+    # Seeds interleaved, so that a run stopped early has sampled both alike.
+    episodes = [e for group in itertools.zip_longest(*per_seed) for e in group if e is not None]
+    log_path = args.data_root / f"{args.name}.episodes.jsonl"
+    rows = _finished(log_path, episodes)
+    done = {(r["eval_seed"], r["instruction_id"]) for r in rows}
+    todo = [] if args.summary_only else [e for e in episodes if (e.eval_seed, e.instruction_id) not in done]
     t0 = time.perf_counter()
-    with progress_bar() as bar, make_executor(args.workers) as executor:
-        task = bar.add_task("ceiling episodes", total=len(episodes))
-        for row in executor.map_unordered(run_episode, episodes):
+    with progress_bar() as bar, make_executor(args.workers) as executor, log_path.open("a") as log_file:
+        task = bar.add_task("ceiling episodes", total=len(episodes), completed=len(rows))
+        for row in executor.map_unordered(run_episode, todo):
             rows.append(row)
-            done = sum(r["success"] for r in rows)
-            bar.update(task, advance=1, description=f"ceiling episodes ({done} ok)")
+            log_file.write(json.dumps(row) + "\n")
+            log_file.flush()
+            ok = sum(r["success"] for r in rows)
+            bar.update(task, advance=1, description=f"ceiling episodes ({ok} ok)")
     rows.sort(key=lambda r: (r["eval_seed"], r["instruction_id"]))
     result = {
         "seeds": seeds,
         "limit": args.limit,
-        "wall_s": time.perf_counter() - t0,
+        "planned": len(episodes),
+        "run": len(rows),
+        "wall_s_this_call": time.perf_counter() - t0,
         **summarise(rows),
         "episodes": rows,
     }
     path = write_result(args.name, result, "gymnasium-robotics")
+    print(f"{len(rows)} of {len(episodes)} planned episodes run")
     print(f"ceiling (destinations the source fits): {Rate(**_kn(result['ceiling']))} (target >= 95%)")
     print(
         f"all pick-and-place: {Rate(**_kn(result['all_pick_and_place']))}; "
@@ -208,6 +225,19 @@ def main() -> None:
         f"{result['median_cpu_s_per_episode']:.1f} s CPU per episode; "
         f"{result['retried_episodes']} re-grasped -> {path}"
     )
+
+
+def _finished(log_path: Path, episodes: Sequence[Episode]) -> list[dict[str, Any]]:
+    """Rows of the planned episodes already in the log (the last row of each)."""
+    planned = {(e.eval_seed, e.instruction_id) for e in episodes}
+    found: dict[tuple[int, str], dict[str, Any]] = {}
+    if log_path.exists():
+        for line in log_path.read_text().splitlines():
+            row = json.loads(line)
+            key = (int(row["eval_seed"]), str(row["instruction_id"]))
+            if key in planned:
+                found[key] = row
+    return list(found.values())
 
 
 def _kn(rate: dict[str, Any]) -> dict[str, int]:

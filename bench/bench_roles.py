@@ -6,7 +6,9 @@ proposals, `System.read`), and its roles chosen by `assign_roles`. Two
 figures per group:
 
 - name role accuracy: the share of annotated names whose decoded phrase (the
-  same characters) gets the annotated role from the role head;
+  same characters) gets the annotated role from the role head; beside it the
+  same over the names whose phrase was decoded exactly (the head's own
+  accuracy: a broken phrase is a phrase error, counted in PR);
 - instruction roles right: the system's src phrase is the annotated src
   phrase and its dst phrase the annotated dst phrase (what the robot acts
   on); beside it the same predictions with the roles dropped, i.e. the
@@ -120,6 +122,10 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return {
         "instructions": len(rows),
         "name_role_accuracy": Rate.of(n["predicted"] == n["role"] for n in names).to_dict(),
+        # The role head's own accuracy: over names whose phrase was decoded exactly (else a PR error).
+        "name_role_accuracy_given_phrase": Rate.of(
+            n["predicted"] == n["role"] for n in names if n["predicted"] is not None
+        ).to_dict(),
         "roles_right": Rate.of(r["roles_right"] for r in rows).to_dict(),
         "roles_right_text_order": Rate.of(r["text_order_right"] for r in rows).to_dict(),
         "class_right": Rate.of(r["class"] == "pick-and-place" for r in rows).to_dict(),
@@ -208,7 +214,8 @@ def main() -> None:
         "rewritten_destination_first_training_templates",
     ):
         g = result[group]
-        print(f"{group:48} names {Rate(**_kn(g['name_role_accuracy']))}")
+        print(f"{group:48} names {Rate(**_kn(g['name_role_accuracy']))}; "
+              f"phrase right {Rate(**_kn(g['name_role_accuracy_given_phrase']))}")
         print(
             f"{'':48} roles {Rate(**_kn(g['roles_right']))}; "
             f"text order {Rate(**_kn(g['roles_right_text_order']))}"

@@ -15,13 +15,15 @@ from toolkit.model.imdetr import build_model
 from toolkit.model.predict import IMDETR
 from toolkit.model.records import GroundingSample
 from toolkit.model.roles import (
-    RolePhrase,
+    RoleSequence,
     RoleTrainConfig,
     annotated_roles,
     destination_first,
     fit_head,
+    load_sequences,
     phrase_role,
     role_accuracy,
+    save_sequences,
     with_role_head,
 )
 
@@ -61,29 +63,45 @@ def test_a_phrase_takes_the_mean_of_its_tokens_logits() -> None:
     assert phrase_role(logits, []) == (None, 0.0)
 
 
-def _phrases(rng: np.random.Generator, n: int, width: int) -> list[RolePhrase]:
-    """Phrases whose role is written in the sign of one feature of every token (others noise)."""
+def _sequences(rng: np.random.Generator, n: int, d: int) -> list[RoleSequence]:
+    """Two-name instructions whose roles are written in the word after each name, not in the order:
+    token 2 is the first name, token 3 says "to" (+1) when a dst follows or "needs" (-1) when the
+    first name is the dst; the second name is token 4."""
     out = []
     for k in range(n):
-        role = k % 2
-        feats = torch.from_numpy(0.1 * rng.normal(size=(int(rng.integers(1, 4)), width)).astype(np.float32))
-        feats[:, 3] = 1.0 if role else -1.0
-        out.append(RolePhrase(feats, role, "name", bool(k % 4 == 1), f"s{k}", f"i{k}"))
+        dst_first = k % 3 == 0
+        memory = torch.from_numpy(0.1 * rng.normal(size=(6, d)).astype(np.float32))
+        hidden = torch.from_numpy(0.1 * rng.normal(size=(6, 384)).astype(np.float32))
+        memory[3, 0] = -3.0 if dst_first else 3.0
+        first, second = (1, 0) if dst_first else (0, 1)
+        phrases = (((2,), first, "name"), ((4,), second, "name"))
+        out.append(RoleSequence(memory, hidden, phrases, dst_first, f"s{k}", f"i{k}"))
     return out
 
 
-def test_fitting_learns_a_role_written_in_the_features(tiny_config: IMDETRConfig) -> None:
+def test_fitting_learns_a_role_written_in_the_words_around_it(tiny_config: IMDETRConfig) -> None:
     model = with_role_head(build_model(tiny_config))
     assert model.role_head is not None
-    width = tiny_config.d_model + 384
     rng = np.random.default_rng(0)
-    train, held = _phrases(rng, 200, width), _phrases(rng, 80, width)
+    train, held = _sequences(rng, 120, tiny_config.d_model), _sequences(rng, 60, tiny_config.d_model)
     before = role_accuracy(model.role_head, held)["names"]["rate"]
-    history = fit_head(model.role_head, train, RoleTrainConfig(epochs=15, batch_size=32), seed=0)
+    history = fit_head(model.role_head, train, RoleTrainConfig(epochs=20, batch_size=16), seed=0)
     after = role_accuracy(model.role_head, held)
     assert history[-1]["loss"] < history[0]["loss"]
-    assert after["names"]["rate"] >= 0.95 and after["names_destination_first"]["n"] == 20
+    assert after["names"]["rate"] >= 0.95 and after["names_destination_first"]["n"] == 40
+    assert after["names_destination_first"]["rate"] >= 0.95
     assert before < 0.9
+
+
+def test_cached_sequences_round_trip(tiny_config: IMDETRConfig, tmp_path: Path) -> None:
+    sequences = _sequences(np.random.default_rng(1), 4, tiny_config.d_model)
+    save_sequences(tmp_path / "train.safetensors", sequences)
+    back = load_sequences(tmp_path / "train.safetensors")
+    assert [s.phrases for s in back] == [s.phrases for s in sequences]
+    assert all(
+        torch.equal(a.memory, b.memory) and a.dst_first == b.dst_first
+        for a, b in zip(back, sequences, strict=True)
+    )
 
 
 def test_adding_the_head_changes_nothing_else(tiny_config: IMDETRConfig, tmp_path: Path) -> None:

@@ -78,6 +78,10 @@ def roles(
     ] = None,
     epochs: Annotated[int, typer.Option(min=1, help="epochs over the cached phrases")] = 60,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    features_cache: Annotated[
+        Path | None,
+        typer.Option(help="keep the frozen network's features here (reused when present: same data)"),
+    ] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
     """Train I-MDETR's role head (src or dst of every phrase, names too) with the rest frozen.
@@ -100,6 +104,7 @@ def roles(
         config=RoleTrainConfig(epochs=epochs),
         seed=seed,
         progress=progress,
+        features_cache=features_cache,
     )
     val = record["val_accuracy"]
     names = val.get("names", {})

@@ -122,21 +122,41 @@ class TextHeads(nn.Module):
 class RoleHead(nn.Module):
     """The role of every token of a pick-and-place instruction: logit of dst (vs src), (B, L).
 
-    forward(text_tokens (B, L, d) cross-modal encoder output, text_hidden (B, L, 384) MiniLM states)
-    -> (B, L) float32. A phrase's role is the sigmoid of the mean of its tokens' logits
-    (`toolkit.model.roles`): "dst" at 0.5 and above. It reads both streams because the role of a
-    name comes from the words around it ("Ian" in "put Ian on Юлий" vs "Ian needs Юлий"), which
-    both the encoder and MiniLM see.
+    forward(text_tokens (B, L, d) cross-modal encoder output, text_hidden (B, L, 384) MiniLM
+    states, text_pad (B, L) True = padding) -> (B, L) float32. Each token reads its own two
+    streams and the mean of the `context` tokens on either side of it (zeros past the text's
+    ends): a name's role is in the words around it ("put Ian *on* Юлий", "Юлий *needs* Ian"),
+    which the encoder, trained to type names but not to role them, does not put into the name's
+    own token. A phrase's role is the sigmoid of the mean of its tokens' logits
+    (`toolkit.model.roles`): "dst" at 0.5 and above.
     """
 
-    def __init__(self, d_model: int, hidden_dim: int) -> None:
+    def __init__(self, d_model: int, hidden_dim: int, context: int = 3) -> None:
         super().__init__()
-        self.mlp = MLP(d_model + hidden_dim, d_model, 1, 2)
+        self.context = context
+        self.mlp = MLP(3 * (d_model + hidden_dim), d_model, 1, 2)
 
-    def forward(self, text_tokens: torch.Tensor, text_hidden: torch.Tensor) -> torch.Tensor:
-        joined = torch.cat([text_tokens, text_hidden.to(text_tokens.dtype)], dim=-1)
-        out: torch.Tensor = self.mlp(joined).squeeze(-1).float()
-        return out
+    def token_features(
+        self, text_tokens: torch.Tensor, text_hidden: torch.Tensor, text_pad: torch.Tensor
+    ) -> torch.Tensor:
+        """(B, L, 3 x (d + 384)): each token, then the mean of the tokens before and after it."""
+        joined = torch.cat([text_tokens.float(), text_hidden.float()], dim=-1)
+        keep = (~text_pad).float()[..., None]
+        joined = joined * keep
+        k, length = self.context, joined.shape[1]
+        sums = F.pad(joined.cumsum(1), (0, 0, 1, 0))  # sums[:, i] = sum of tokens < i
+        counts = F.pad(keep.cumsum(1), (0, 0, 1, 0))
+        idx = torch.arange(length, device=joined.device)
+        lo, hi = (idx - k).clamp(min=0), (idx + k + 1).clamp(max=length)
+        before = (sums[:, idx] - sums[:, lo]) / (counts[:, idx] - counts[:, lo]).clamp(min=1)
+        after = (sums[:, hi] - sums[:, idx + 1]) / (counts[:, hi] - counts[:, idx + 1]).clamp(min=1)
+        return torch.cat([joined, before, after], dim=-1)
+
+    def forward(
+        self, text_tokens: torch.Tensor, text_hidden: torch.Tensor, text_pad: torch.Tensor
+    ) -> torch.Tensor:
+        out: torch.Tensor = self.mlp(self.token_features(text_tokens, text_hidden, text_pad)).squeeze(-1)
+        return out.float()
 
 
 class QueryTypeHead(nn.Module):

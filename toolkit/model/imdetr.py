@@ -172,7 +172,7 @@ class IMDETRModel(nn.Module):
         bio_logits, class_logits = self.text_heads(text_memory, sentence)
         extra = {}
         if self.role_head is not None:
-            extra["role_logits"] = self.role_head(text_memory, inputs.text_hidden)
+            extra["role_logits"] = self.role_head(text_memory, inputs.text_hidden, inputs.text_pad)
         return {
             "pred_boxes": self.box_head(hs, reference),
             "pred_logits": self.soft_token_head(hs, inputs.text_pad),

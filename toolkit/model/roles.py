@@ -3,17 +3,23 @@
 A name says which object, not what to do with it: in "Scoop up Ian and put
 it on Юлий" both phrases are names. The role head (`heads.RoleHead`) reads
 each token of the cross-modal encoder's text output beside MiniLM's state of
-the same token and gives a logit of "dst"; a phrase's role is the sigmoid of
-the mean of its tokens' logits, "dst" from 0.5 up (`phrase_role`).
+the same token, and the same of the few tokens on either side, and gives a
+logit of "dst"; a phrase's role is the sigmoid of the mean of its tokens'
+logits, "dst" from 0.5 up (`phrase_role`).
 
 Supervision comes from the data: the generator knows each phrase's object, and
 the object is the instruction's src or its dst (`annotated_roles`), for
 typed phrases and names alike. Training (`train_roles`) keeps the shipped
 network frozen: one pass of it over the training instructions (in eval mode,
-exactly as at inference, on RGB-D proposals) caches every phrase's token
-features, and only the head is fitted on them (AdamW, binary cross-entropy,
-each phrase one example). The result is the same checkpoint with the head
-added; every other tensor is unchanged.
+exactly as at inference, on RGB-D proposals) caches every instruction's
+token features (`RoleSequence`, optionally on disk, so that the head can be
+fitted again without the pass), and only the head is fitted on them (AdamW,
+binary cross-entropy, each phrase one example). Destination-first word
+orders are rare in the generated data (3 of the 94 training templates), so
+their phrases weigh more (up to `DST_FIRST_WEIGHT` times, so that both
+orders weigh alike): the head is to learn the role from the words, not from
+the order. The result is the same checkpoint with the head added; every
+other tensor is unchanged.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ log = logging.getLogger(__name__)
 
 ROLES = ("src", "dst")
 DST_THRESHOLD = 0.5
+# The most a destination-first instruction's phrase may weigh against a source-first one's.
+DST_FIRST_WEIGHT = 8.0
 
 
 def phrase_role(role_logits: torch.Tensor, token_indices: Sequence[int]) -> tuple[str | None, float]:
@@ -79,16 +87,17 @@ def destination_first(instruction: Instruction) -> bool:
 
 
 @dataclass(frozen=True)
-class RolePhrase:
-    """One annotated phrase with the features the role head reads.
+class RoleSequence:
+    """One annotated instruction with what the role head reads.
 
-    features: (T, d + 384) float32, per token of the phrase: the encoder's text
-    output, then MiniLM's hidden state. role: 0 = src, 1 = dst.
+    memory: (L, d) the encoder's text tokens; hidden: (L, 384) MiniLM's states
+    (both float32, L tokens with [CLS] and [SEP]). phrases: (token indices,
+    role 0 = src / 1 = dst, entity type) per annotated phrase.
     """
 
-    features: torch.Tensor
-    role: int
-    entity_type: str
+    memory: torch.Tensor
+    hidden: torch.Tensor
+    phrases: tuple[tuple[tuple[int, ...], int, str], ...]
     dst_first: bool
     scene_id: str
     instruction_id: str
@@ -96,12 +105,12 @@ class RolePhrase:
 
 @dataclass(frozen=True)
 class RoleTrainConfig:
-    """Fitting the head: epochs over the cached phrases, AdamW settings, phrases per step."""
+    """Fitting the head: epochs over the cached instructions, AdamW settings, instructions per step."""
 
     epochs: int = 60
     lr: float = 2e-3
     weight_decay: float = 1e-4
-    batch_size: int = 128
+    batch_size: int = 64
     instructions_per_pass: int = 8
 
     def __post_init__(self) -> None:
@@ -111,26 +120,42 @@ class RoleTrainConfig:
             raise ModelError(f"lr must be > 0, got {self.lr}")
 
 
-def head_logits(head: RoleHead, phrases: Sequence[RolePhrase]) -> torch.Tensor:
-    """(N,) phrase logits of dst: the mean over each phrase's tokens, as `phrase_role` takes it."""
-    tokens = torch.cat([p.features for p in phrases])
-    owner = torch.repeat_interleave(
-        torch.arange(len(phrases)), torch.tensor([len(p.features) for p in phrases])
+def head_logits(head: RoleHead, sequences: Sequence[RoleSequence]) -> torch.Tensor:
+    """(N,) dst logits of every phrase of the sequences, in order: the mean over each phrase's
+    tokens of the head's token logits, as `phrase_role` takes them at inference."""
+    length = max(len(s.memory) for s in sequences)
+    b = len(sequences)
+    memory = torch.zeros(b, length, sequences[0].memory.shape[1])
+    hidden = torch.zeros(b, length, sequences[0].hidden.shape[1])
+    pad = torch.ones(b, length, dtype=torch.bool)
+    for i, s in enumerate(sequences):
+        n = len(s.memory)
+        memory[i, :n], hidden[i, :n], pad[i, :n] = s.memory, s.hidden, False
+    tokens = head(memory, hidden, pad)
+    return torch.stack(
+        [tokens[i, list(idx)].mean() for i, s in enumerate(sequences) for idx, _, _ in s.phrases]
     )
-    per_token = head.mlp(tokens).squeeze(-1)
-    sums = torch.zeros(len(phrases)).index_add(0, owner, per_token)
-    return sums / torch.bincount(owner, minlength=len(phrases)).clamp(min=1)
 
 
-def collect_phrases(
+def phrase_labels(sequences: Sequence[RoleSequence]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(roles, weights) of every phrase, in `head_logits` order (see the module docstring for weights)."""
+    roles = [role for s in sequences for _, role, _ in s.phrases]
+    first = [s.dst_first for s in sequences for _ in s.phrases]
+    share = sum(first) / max(1, len(first))
+    boost = min(DST_FIRST_WEIGHT, (1 - share) / share) if share else 1.0
+    weights = [boost if f else 1.0 for f in first]
+    return torch.tensor(roles, dtype=torch.float32), torch.tensor(weights)
+
+
+def collect_sequences(
     predictor: IMDETR,
     instructions: Sequence[Instruction],
     frames: Callable[[Instruction], Any],
     *,
     batch: int = 8,
     progress: Any = None,
-) -> list[RolePhrase]:
-    """Run the frozen network over pick-and-place instructions and keep their phrases' token features.
+) -> list[RoleSequence]:
+    """Run the frozen network over pick-and-place instructions and keep their token features.
 
     `frames(instruction)` gives the view's `ViewFrame` (its observation's RGB-D and camera); the
     proposals are the RGB-D proposals a trial makes of it.
@@ -141,7 +166,7 @@ def collect_phrases(
 
     chosen = [i for i in instructions if annotated_roles(i)]
     task = None if progress is None else progress.add_task("role features", total=len(chosen))
-    out: list[RolePhrase] = []
+    out: list[RoleSequence] = []
     for start in range(0, len(chosen), batch):
         group = chosen[start : start + batch]
         observations = [frames(i).observation for i in group]
@@ -160,45 +185,87 @@ def collect_phrases(
             outputs = predictor.forward(images, texts, queries)
         for k, (instruction, text) in enumerate(zip(group, texts, strict=True)):
             n = len(text.char_spans)
-            joined = torch.cat([outputs["text_memory"][k, :n].float(), text.hidden.float()], dim=-1)
-            dst_first = destination_first(instruction)
-            for s, e, entity_type, role in annotated_roles(instruction):
-                idx = token_indices(text.char_spans, s, e)
-                if idx:
-                    out.append(
-                        RolePhrase(
-                            features=joined[idx].clone(),
-                            role=ROLES.index(role),
-                            entity_type=entity_type,
-                            dst_first=dst_first,
-                            scene_id=instruction.scene_id,
-                            instruction_id=str(instruction.meta.get("instruction_id", "")),
-                        )
+            phrases = tuple(
+                (tuple(idx), ROLES.index(role), entity_type)
+                for s, e, entity_type, role in annotated_roles(instruction)
+                if (idx := token_indices(text.char_spans, s, e))
+            )
+            if phrases:
+                out.append(
+                    RoleSequence(
+                        memory=outputs["text_memory"][k, :n].float().clone(),
+                        hidden=text.hidden.float().clone(),
+                        phrases=phrases,
+                        dst_first=destination_first(instruction),
+                        scene_id=instruction.scene_id,
+                        instruction_id=str(instruction.meta.get("instruction_id", "")),
                     )
+                )
         if task is not None:
             progress.advance(task, len(group))
     return out
 
 
+def save_sequences(path: Path, sequences: Sequence[RoleSequence]) -> None:
+    """Cached features as safetensors (the tensors) with a JSON index beside them (`<path>.json`)."""
+    from safetensors.torch import save_file
+
+    tensors = {}
+    for i, s in enumerate(sequences):
+        tensors[f"{i}.memory"], tensors[f"{i}.hidden"] = s.memory.contiguous(), s.hidden.contiguous()
+    index = [
+        {
+            "phrases": [[list(t), r, e] for t, r, e in s.phrases],
+            "dst_first": s.dst_first,
+            "scene_id": s.scene_id,
+            "instruction_id": s.instruction_id,
+        }
+        for s in sequences
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_file(tensors, str(path))
+    Path(f"{path}.json").write_text(json.dumps(index))
+
+
+def load_sequences(path: Path) -> list[RoleSequence]:
+    """What `save_sequences` wrote."""
+    from safetensors.torch import load_file
+
+    tensors = load_file(str(path))
+    index = json.loads(Path(f"{path}.json").read_text())
+    return [
+        RoleSequence(
+            tensors[f"{i}.memory"],
+            tensors[f"{i}.hidden"],
+            tuple((tuple(t), int(r), str(e)) for t, r, e in entry["phrases"]),
+            bool(entry["dst_first"]),
+            str(entry["scene_id"]),
+            str(entry["instruction_id"]),
+        )
+        for i, entry in enumerate(index)
+    ]
+
+
 def fit_head(
-    head: RoleHead, phrases: Sequence[RolePhrase], config: RoleTrainConfig, *, seed: int
+    head: RoleHead, sequences: Sequence[RoleSequence], config: RoleTrainConfig, *, seed: int
 ) -> list[dict[str, float]]:
-    """Fit `head` on the phrases (in place); per-epoch mean loss and training accuracy."""
-    if not phrases:
+    """Fit `head` on the sequences' phrases (in place); per-epoch mean loss and training accuracy."""
+    if not sequences:
         raise ModelError("no annotated pick-and-place phrases to train the role head on")
     torch.manual_seed(seed)
     optimizer = torch.optim.AdamW(head.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    labels = torch.tensor([float(p.role) for p in phrases])
-    steps = config.epochs * math.ceil(len(phrases) / config.batch_size)
+    steps = config.epochs * math.ceil(len(sequences) / config.batch_size)
     step, history = 0, []
     head.train()
     for epoch in range(config.epochs):
-        order = np.random.default_rng([seed, epoch]).permutation(len(phrases))
-        losses, right = [], 0
+        order = np.random.default_rng([seed, epoch]).permutation(len(sequences))
+        losses, right, total = [], 0, 0
         for start in range(0, len(order), config.batch_size):
-            idx = order[start : start + config.batch_size]
-            logits = head_logits(head, [phrases[int(i)] for i in idx])
-            loss = F.binary_cross_entropy_with_logits(logits, labels[idx])
+            chosen = [sequences[int(i)] for i in order[start : start + config.batch_size]]
+            logits = head_logits(head, chosen)
+            labels, weights = phrase_labels(chosen)
+            per_phrase = F.binary_cross_entropy_with_logits(logits, labels, reduction="none")
+            loss = (per_phrase * weights).sum() / weights.sum()
             for group in optimizer.param_groups:  # cosine decay to 5%
                 group["lr"] = config.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * step / steps)))
             optimizer.zero_grad(set_to_none=True)
@@ -206,24 +273,27 @@ def fit_head(
             optimizer.step()
             step += 1
             losses.append(float(loss.detach()))
-            right += int(((logits.detach() >= 0) == (labels[idx] >= 0.5)).sum())
-        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "accuracy": right / len(phrases)})
+            right += int(((logits.detach() >= 0) == (labels >= 0.5)).sum())
+            total += len(labels)
+        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "accuracy": right / total})
     head.eval()
     return history
 
 
 @torch.no_grad()
-def role_accuracy(head: RoleHead, phrases: Sequence[RolePhrase]) -> dict[str, dict[str, float]]:
-    """Accuracy (k, n, rate) of the head over all phrases, names, typed phrases, and destination-first
-    instructions' names."""
-    if not phrases:
+def role_accuracy(head: RoleHead, sequences: Sequence[RoleSequence]) -> dict[str, dict[str, float]]:
+    """Accuracy (k, n, rate) of the head over all phrases, names, typed phrases, and the names of
+    destination-first instructions."""
+    if not sequences:
         return {}
-    right = ((head_logits(head, phrases) >= 0) == torch.tensor([p.role == 1 for p in phrases])).tolist()
+    labels, _ = phrase_labels(sequences)
+    right = ((head_logits(head, sequences) >= 0) == (labels >= 0.5)).tolist()
+    kinds = [(e, s.dst_first) for s in sequences for _, _, e in s.phrases]
     groups = {
-        "all": [True] * len(phrases),
-        "names": [p.entity_type == "name" for p in phrases],
-        "typed": [p.entity_type != "name" for p in phrases],
-        "names_destination_first": [p.entity_type == "name" and p.dst_first for p in phrases],
+        "all": [True] * len(kinds),
+        "names": [e == "name" for e, _ in kinds],
+        "typed": [e != "name" for e, _ in kinds],
+        "names_destination_first": [e == "name" and first for e, first in kinds],
     }
     out = {}
     for group, member in groups.items():
@@ -270,10 +340,13 @@ def train_roles(
     config: RoleTrainConfig | None = None,
     seed: int = 0,
     progress: bool = True,
+    features_cache: Path | None = None,
 ) -> dict[str, Any]:
     """Add a role head to the checkpoint in `checkpoint_dir`, fit it on `data_dir`'s pick-and-place
     instructions (every 20th scene for validation), write the checkpoint to `out_dir` with the
-    head's record in its meta (`role_head`) and return that record."""
+    head's record in its meta (`role_head`) and return that record. `features_cache`: a folder
+    that keeps the frozen network's features (read when they are there, else written), so that
+    the head can be fitted again without the pass; the same checkpoint and data are assumed."""
     from toolkit.dataset.reader import open_dataset
     from toolkit.model.checkpoint import load_model, read_checkpoint_config, save_checkpoint
     from toolkit.model.config import TrainConfig
@@ -284,26 +357,34 @@ def train_roles(
     t0 = time.perf_counter()
     saved = read_checkpoint_config(checkpoint_dir)
     model = with_role_head(load_model(checkpoint_dir))
-    predictor = IMDETR(model)
-    dataset = open_dataset(data_dir)
-    train, val = _split(dataset)
-    frames = _frames(dataset)
-    with progress_bar() if progress else contextlib.nullcontext() as bar:
-        train_phrases = collect_phrases(
-            predictor, train, frames, batch=cfg.instructions_per_pass, progress=bar
-        )
-        val_phrases = collect_phrases(predictor, val, frames, batch=cfg.instructions_per_pass, progress=bar)
+    cached = [] if features_cache is None else [features_cache / f"{s}.safetensors" for s in ("train", "val")]
+    if cached and all(p.exists() for p in cached):
+        train_seq, val_seq = (load_sequences(p) for p in cached)
+    else:
+        predictor, dataset = IMDETR(model), open_dataset(data_dir)
+        train, val = _split(dataset)
+        frames = _frames(dataset)
+        with progress_bar() if progress else contextlib.nullcontext() as bar:
+            train_seq = collect_sequences(
+                predictor, train, frames, batch=cfg.instructions_per_pass, progress=bar
+            )
+            val_seq = collect_sequences(predictor, val, frames, batch=cfg.instructions_per_pass, progress=bar)
+        for path, sequences in zip(cached, (train_seq, val_seq), strict=False):
+            save_sequences(path, sequences)
     features_s = time.perf_counter() - t0
     assert model.role_head is not None
-    history = fit_head(model.role_head, train_phrases, cfg, seed=seed)
+    history = fit_head(model.role_head, train_seq, cfg, seed=seed)
     record = {
         "data": str(data_dir),
         "seed": seed,
         "config": dataclasses.asdict(cfg),
-        "phrases": {"train": len(train_phrases), "val": len(val_phrases)},
-        "instructions": {"train": len(train), "val": len(val)},
-        "train_accuracy": role_accuracy(model.role_head, train_phrases),
-        "val_accuracy": role_accuracy(model.role_head, val_phrases),
+        "phrases": {
+            "train": sum(len(s.phrases) for s in train_seq),
+            "val": sum(len(s.phrases) for s in val_seq),
+        },
+        "instructions": {"train": len(train_seq), "val": len(val_seq)},
+        "train_accuracy": role_accuracy(model.role_head, train_seq),
+        "val_accuracy": role_accuracy(model.role_head, val_seq),
         "final_loss": history[-1]["loss"],
         "features_s": round(features_s, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
@@ -324,14 +405,16 @@ def _frames(dataset: Dataset) -> Callable[[Instruction], Any]:
 
 __all__ = [
     "ROLES",
-    "RolePhrase",
+    "RoleSequence",
     "RoleTrainConfig",
     "annotated_roles",
-    "collect_phrases",
+    "collect_sequences",
     "destination_first",
     "fit_head",
+    "load_sequences",
     "phrase_role",
     "role_accuracy",
+    "save_sequences",
     "train_roles",
     "with_role_head",
 ]
