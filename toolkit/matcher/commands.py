@@ -17,6 +17,10 @@ def matcher(
     batch_size: Annotated[int, typer.Option(min=2, help="crops per step")] = 96,
     lr: Annotated[float, typer.Option(min=0.0, help="peak learning rate (AdamW, one-cycle)")] = 3e-3,
     workers: Annotated[int, typer.Option(min=1, help="rendering processes")] = 2,
+    occlude: Annotated[float, typer.Option(min=0.0, max=1.0, help="share of training crops cut to a "
+                                           "partly hidden object")] = 0.0,
+    tint: Annotated[float, typer.Option(min=0.0, max=1.0, help="light colour in training renders: each "
+                                        "channel scaled down by up to this much")] = 0.0,
     precision: Annotated[str, typer.Option(help="auto | bf16 | fp32")] = "auto",
     resume: Annotated[bool, typer.Option("--resume", help="continue from OUT/state.safetensors")] = False,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
@@ -33,8 +37,8 @@ def matcher(
     from toolkit.matcher.train import MatcherTrainConfig, train_matcher
 
     config = MatcherTrainConfig(
-        data=CropDataConfig(n_scenes=scenes, variants=variants, workers=workers),
-        steps=steps, batch_size=batch_size, lr=lr, precision=precision,
+        data=CropDataConfig(n_scenes=scenes, variants=variants, workers=workers, tint=tint),
+        steps=steps, batch_size=batch_size, lr=lr, precision=precision, occlude_share=occlude,
     )
     result = train_matcher(config, out, seed=seed, progress=progress, resume=resume)
     Console().print(

@@ -39,6 +39,8 @@ class CropDataConfig:
     variants: int = 6
     object_range: tuple[int, int] = (6, 10)
     workers: int = 2
+    # Light colour: each channel scaled down by up to this much (0 = white light only).
+    tint: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -131,7 +133,7 @@ def _scene_crops(task: tuple[int, CropDataConfig]) -> CropSet:
             variants = rng.integers(0, config.variants, size=len(world.instances))
             for inst, v in zip(world.instances, variants, strict=True):
                 editor.recolour(inst.index, inst.catalog_id, int(v), rng=rng)
-            editor.light(sample_lighting(rng))
+            editor.light(sample_lighting(rng, tint=config.tint))
             for frame in renderer.render_views():
                 proposals = propose(frame.rgb, frame.depth_m, frame.intrinsics,
                                     world_from_camera=frame.world_from_camera)

@@ -27,6 +27,7 @@ from toolkit.errors import ConfigError
 from toolkit.matcher.checkpoint import save_checkpoint
 from toolkit.matcher.dataset import CropDataConfig, CropSet, decode, generate_crops
 from toolkit.matcher.network import ArcFaceHead, EmbeddingNet, NetConfig
+from toolkit.matcher.occlusion import occlude_crops
 
 log = logging.getLogger(__name__)
 
@@ -47,10 +48,14 @@ class MatcherTrainConfig:
     precision: str = "auto"
     save_every: int = 150
     threads: int = 2
+    # Share of each batch cut to a partly hidden object (toolkit/matcher/occlusion.py).
+    occlude_share: float = 0.0
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.batch_size < 2:
             raise ConfigError("steps must be >= 1 and batch_size >= 2")
+        if not 0.0 <= self.occlude_share <= 1.0:
+            raise ConfigError(f"occlude_share must be in [0, 1], got {self.occlude_share}")
         if not 0.0 <= self.val_fraction < 0.5:
             raise ConfigError(f"val_fraction must be in [0, 0.5), got {self.val_fraction}")
         if self.precision not in ("auto", "bf16", "fp32"):
@@ -109,7 +114,7 @@ def train_matcher(
         net.train()
         for step in range(start, config.steps):
             batch = rng.choice(train_idx, size=config.batch_size, replace=len(train_idx) < config.batch_size)
-            x, s = _augment(crops, batch, rng)
+            x, s = _augment(crops, batch, rng, occlude_share=config.occlude_share)
             y = torch.from_numpy(crops.labels[batch])
             with autocast(precision):
                 emb = net(x, s)
@@ -192,11 +197,15 @@ def _split_scenes(crops: CropSet, fraction: float, *, seed: int) -> tuple[np.nda
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
-def _augment(crops: CropSet, batch: np.ndarray,
-             rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """Flips, shifts up to 4 px, brightness/contrast on the object, size jitter."""
+def _augment(crops: CropSet, batch: np.ndarray, rng: np.random.Generator, *,
+             occlude_share: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Occlusion (a share of the crops), flips, shifts up to 4 px, brightness/contrast on the object,
+    size jitter."""
     x = decode(crops.inputs[batch])
     n = len(batch)
+    sizes = crops.scalars[batch]
+    if occlude_share > 0:
+        x, sizes = occlude_crops(x, sizes, rng, share=occlude_share)
     flip = rng.random(n) < 0.5
     x[flip] = x[flip, :, :, ::-1]
     for k, (dy, dx) in enumerate(rng.integers(-4, 5, size=(n, 2))):
@@ -205,7 +214,7 @@ def _augment(crops: CropSet, batch: np.ndarray,
     gain = rng.uniform(0.8, 1.2, size=(n, 1, 1, 1)).astype(np.float32)
     bias = rng.uniform(-0.08, 0.08, size=(n, 1, 1, 1)).astype(np.float32)
     x[:, :3] = np.where(on, np.clip((x[:, :3] + 0.5) * gain + bias, 0, 1) - 0.5, 0.0)
-    s = crops.scalars[batch] + rng.normal(0, 0.05, size=(n, 2)).astype(np.float32)
+    s = sizes + rng.normal(0, 0.05, size=(n, 2)).astype(np.float32)
     return torch.from_numpy(np.ascontiguousarray(x)), torch.from_numpy(s.astype(np.float32))
 
 

@@ -41,11 +41,16 @@ class Lighting:
     tint_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
 
-def sample_lighting(rng: np.random.Generator) -> Lighting:
-    """A random lighting change of the kind a lab sees over a day."""
+def sample_lighting(rng: np.random.Generator, *, tint: float = 0.0) -> Lighting:
+    """A random lighting change of the kind a lab sees over a day; with `tint` > 0 the light also
+    gets a colour (each channel scaled by 1 - U(0, tint), the brightest back to 1)."""
     shift = rng.uniform(-0.4, 0.4, size=3)
+    colour = (1.0, 1.0, 1.0)
+    if tint > 0:
+        channels = 1.0 - rng.uniform(0.0, tint, size=3)
+        colour = _triple(channels / channels.max())
     return Lighting(diffuse_scale=float(rng.uniform(0.6, 1.35)), ambient=float(rng.uniform(0.2, 0.5)),
-                    shift_m=(float(shift[0]), float(shift[1]), float(shift[2])))
+                    shift_m=(float(shift[0]), float(shift[1]), float(shift[2])), tint_rgb=colour)
 
 
 # Light colours of a home (multipliers of white): a warm bulb (~2700 K), a cool daylight lamp.
