@@ -5,7 +5,7 @@
 - network.py / embedders.py: the ArcFace-trained embedding net; the EfficientNet-Lite0 baseline.
 - matching.py: `FewShotMatcher.memorise` / `.find` (SVM over memorised views vs the scene).
 - checkpoint.py: `load_matcher()` (the shipped checkpoint by default).
-- dataset.py / train.py / commands.py: training data (appearance variants from
+- dataset.py / occlusion.py / train.py / commands.py: training data (appearance variants from
   toolkit/sim/appearance.py), training, the CLI command.
 - evaluation.py: identification episodes for benchmarks.
 
