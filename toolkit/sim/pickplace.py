@@ -42,12 +42,14 @@ Box = tuple[float, float, float, float]
 
 @dataclass(frozen=True)
 class EpisodeConfig:
-    """Skills, controller and success settings of an episode; max_sim_s bounds its simulated time."""
+    """Skills, controller and success settings of an episode; max_sim_s bounds its simulated time
+    (90 s: two grasps, a look in between and the place take up to about 60 s at the servo-capped
+    joint speeds, `robot.SERVO_HEADROOM`; 60 s cut off episodes whose place had succeeded)."""
 
     skills: SkillConfig = field(default_factory=SkillConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     success: SuccessConfig = field(default_factory=SuccessConfig)
-    max_sim_s: float = 60.0
+    max_sim_s: float = 90.0
     park_after: bool = True
     pick_attempts: int = 2
 
