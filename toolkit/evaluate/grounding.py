@@ -13,10 +13,15 @@
 A `name` span stands for its role's object in pick-and-place (as the paper's
 system does: "src or name"), so for BR a name phrase may serve a role whose
 annotated span is a name.
+
+`score_against` is the one definition: the evaluator, the trials, the
+benchmarks and the BR printed during training (`toolkit.model.metrics`) all
+score through it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 
 from toolkit.boxes import iou_xyxy
@@ -25,6 +30,7 @@ from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.sim.render import ViewFrame, ViewTruth
 
 IOU_THRESHOLD = 0.5
+Box = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -64,29 +70,52 @@ def score_prediction(
     prediction: Prediction, instruction: Instruction, frame: ViewTruth | ViewFrame
 ) -> GroundingScore:
     """ICR/PR/BR outcomes of one prediction against the view's truth (see the module docstring)."""
-    extracted = {(p.start, p.end, p.entity_type) for p in prediction.phrases}
-    wanted = {(s.start, s.end, s.entity_type) for s in instruction.spans}
-    roles = target_roles(instruction)
+    named_roles = {
+        _role_of_span(instruction, s.entity_type, s.object_index)
+        for s in instruction.spans
+        if s.entity_type == "name"
+    }
+    targets = {}
+    for role, index in target_roles(instruction).items():
+        seen = frame.box_of(index) if index is not None else None
+        targets[role] = seen.box_xyxy if seen is not None else None
+    return score_against(
+        prediction,
+        instruction_class=instruction.instruction_class,
+        phrases={(s.start, s.end, s.entity_type) for s in instruction.spans},
+        role_boxes=targets,
+        named_roles=named_roles,
+    )
+
+
+def score_against(
+    prediction: Prediction,
+    *,
+    instruction_class: str,
+    phrases: set[tuple[int, int, str]],
+    role_boxes: Mapping[str, Box | None],
+    named_roles: Collection[str] = (),
+) -> GroundingScore:
+    """ICR/PR/BR of a prediction against the annotated class, phrases (start, end, entity type)
+    and the true box of each role BR checks (None: its object is not in view, which fails).
+
+    named_roles: the roles whose annotated span is a name, which a name phrase may serve.
+    No role boxes: BR does not apply (`boxes_ok` None).
+    """
     boxes_ok: bool | None = None
-    if roles:
-        named_roles = {
-            _role_of_span(instruction, s.entity_type, s.object_index)
-            for s in instruction.spans
-            if s.entity_type == "name"
-        }
+    if role_boxes:
         hits = []
-        for role, index in roles.items():
-            seen = frame.box_of(index) if index is not None else None
+        for role, true_box in role_boxes.items():
             phrase = best_phrase(prediction, role, name_may_serve=role in named_roles)
             hits.append(
-                seen is not None
+                true_box is not None
                 and phrase is not None
                 and phrase.box_xyxy is not None
-                and iou_xyxy(phrase.box_xyxy, seen.box_xyxy) > IOU_THRESHOLD
+                and iou_xyxy(phrase.box_xyxy, true_box) > IOU_THRESHOLD
             )
         boxes_ok = all(hits)
     return GroundingScore(
-        class_ok=prediction.instruction_class == instruction.instruction_class,
-        phrases_ok=extracted == wanted,
+        class_ok=prediction.instruction_class == instruction_class,
+        phrases_ok={(p.start, p.end, p.entity_type) for p in prediction.phrases} == phrases,
         boxes_ok=boxes_ok,
     )

@@ -168,7 +168,14 @@ def evaluate(
             outputs = model(inputs)
         for k, p in enumerate(batch):
             results.append(
-                score_instruction(outputs, k, p.labels, texts[k].char_spans, model.config.temperature)
+                score_instruction(
+                    outputs,
+                    k,
+                    p.labels,
+                    texts[k].char_spans,
+                    model.config.temperature,
+                    truncated=texts[k].truncated,
+                )
             )
     return summarise(results)
 
