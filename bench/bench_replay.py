@@ -23,6 +23,10 @@ children, reaped when the pool shuts down), its own peak RSS (VmHWM) and the lar
 unchanged model). The sizes alternate order over `--rounds`; figures are medians. The cores are
 shared with other jobs: wall time is what a user waits here today, CPU time is the cost.
 
+Real. With `--real RUN`, the same fresh-process measure on a run recorded for real, whose content
+does not repeat: `runs/paper_sim` from `nametk run pipelines/paper_sim.toml` (the paper protocol,
+600 manipulation trials and their naming trials) is the run the 90 s target speaks of.
+
 Reuse. One copied table scene (35 recordings) replayed in this process, alternating, by
 `replay_task` (each distinct observation perceived and encoded once per task, a view's candidate
 crops embedded once: `toolkit.evaluate.reuse`) and by the same trials replayed with nothing shared;
@@ -42,6 +46,7 @@ the CPU seconds per re-simulated trial, in this process (one core), with the sha
 re-simulated verdicts are compared with the recorded ones.
 
     python -m bench.bench_replay --rounds 3
+    python -m bench.bench_replay --rounds 1 --sections scale real --real runs/paper_sim
 """
 
 from __future__ import annotations
@@ -73,6 +78,7 @@ COPIES_NOTE = (
     "4 instructions x 2 conditions) under new ids: the cost per trial is that of real recordings, "
     "the content repeats (4 instructions over 2 views per table scene, cycled to 15)"
 )
+SECTIONS = ("scale", "real", "batching", "reuse", "resim")
 CHECKPOINTS = {"imdetr_dir": "toolkit/checkpoints/imdetr", "matcher_dir": "toolkit/checkpoints/matcher"}
 
 
@@ -301,6 +307,23 @@ def _child(run: Path, out: Path, workers: int) -> dict[str, Any]:
     shutil.rmtree(out, ignore_errors=True)
     result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
     return result
+
+
+def real_run(run: Path, workers: int) -> dict[str, Any]:
+    """`evaluate_run` once on a real recorded run (no copies), in a fresh process."""
+    index = _read_index(run)
+    row = _child(run, WORK / "eval_real", workers)
+    manipulation = int((index["kind"] == "manipulation").sum())
+    cpu = row["driver_cpu_s"] + row["workers_cpu_s"]
+    print(f"  {run}: {row}", flush=True)
+    return {
+        "run": str(run),
+        "manipulation_trials": manipulation,
+        **row,
+        "cpu_s": round(cpu, 2),
+        "cpu_ms_per_recording": round(1000 * cpu / max(1, row["trials"]), 1),
+        "target_wall_s_for_600": 90,
+    }
 
 
 def scale(full: Path, sizes: list[int], rounds: int, workers: int) -> dict[str, Any]:
@@ -549,6 +572,18 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--resim-per-scene", type=int, default=2)
+    parser.add_argument(
+        "--real",
+        type=Path,
+        help="also replay a real recorded run (e.g. runs/paper_sim, the paper protocol) in a fresh process",
+    )
+    parser.add_argument(
+        "--sections",
+        nargs="+",
+        choices=SECTIONS,
+        default=list(SECTIONS),
+        help="the parts to measure (default: all; real only with --real)",
+    )
     parser.add_argument("--measure", nargs=2, type=Path, metavar=("RUN", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.measure:
@@ -566,13 +601,16 @@ def main() -> None:
 
     result: dict[str, Any] = {"copies": COPIES_NOTE, "source": str(SOURCE), "git_commit": git_commit()}
     # Scale first, while this process is small: a child's peak RSS starts from its parent's at the fork.
-    sections = (
-        ("scale", lambda: scale(full, sorted(args.scales), args.rounds, args.workers)),
-        ("batching", lambda: batching(reps=5)),
-        ("reuse", lambda: reuse(full, args.rounds)),
-        ("resim", lambda: resim(1, args.resim_per_scene)),
-    )
-    for name, run_section in sections:
+    sections = {
+        "scale": lambda: scale(full, sorted(args.scales), args.rounds, args.workers),
+        "real": lambda: real_run(args.real, args.workers),
+        "batching": lambda: batching(reps=5),
+        "reuse": lambda: reuse(full, args.rounds),
+        "resim": lambda: resim(1, args.resim_per_scene),
+    }
+    chosen = [name for name in SECTIONS if name in args.sections and (name != "real" or args.real)]
+    for name in chosen:
+        run_section = sections[name]
         print(f"{name}:", flush=True)
         result[name] = run_section()
         if name == "scale" and "600" in result["scale"]["by_size"]:
