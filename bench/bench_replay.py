@@ -592,7 +592,8 @@ def main() -> None:
         return
     full = WORK / f"run_full{max(args.scales)}"
     scenes = max(args.scales) // (2 * PER_SCENE)
-    if not (full / "trials.parquet").is_file() or len(_read_index(full)) != scenes * 35:
+    copies_needed = {"scale", "reuse"} & set(args.sections)
+    if copies_needed and (not (full / "trials.parquet").is_file() or len(_read_index(full)) != scenes * 35):
         shutil.rmtree(full, ignore_errors=True)
         t0 = time.perf_counter()
         build_run(SOURCE, full, scenes)
