@@ -12,6 +12,8 @@ its 95% Wilson interval); the planned stress share of awkward destinations
     nice -n 10 python -m bench.bench_ceiling --seed 301 --seed 302 --workers 2
 
 `--limit N` runs the first N instructions of each eval set (for development).
+`--baseline OLD.json` (an earlier result of this benchmark, e.g. from before a physics change)
+adds how many of the same episodes got the same verdict, and which did not.
 Each finished episode is appended to `<data-root>/<name>.episodes.jsonl`; the
 same command again runs only the episodes not there yet (a long run on
 shared cores can be stopped and resumed), and `--summary-only` writes the
@@ -176,6 +178,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="episode processes")
     parser.add_argument("--name", default="ceiling", help="result file name under bench/results/")
     parser.add_argument("--summary-only", action="store_true", help="summarise the episodes run so far")
+    parser.add_argument("--baseline", type=Path, default=None,
+                        help="an earlier result JSON of this benchmark: compare verdicts episode by episode")
     args = parser.parse_args()
     from toolkit.executor import make_executor
 
@@ -204,6 +208,7 @@ def main() -> None:
         "run": len(rows),
         "wall_s_this_call": time.perf_counter() - t0,
         **summarise(rows),
+        **({"agreement_with_baseline": agreement(rows, args.baseline)} if args.baseline else {}),
         "episodes": rows,
     }
     path = write_result(args.name, result, "gymnasium-robotics")
@@ -215,6 +220,9 @@ def main() -> None:
     )
     for placement, rate in result["by_placement"].items():
         print(f"  {placement or 'unknown':8} {Rate(**_kn(rate))}")
+    if args.baseline:
+        same = result["agreement_with_baseline"]["same_verdict"]
+        print(f"same verdict as {args.baseline}: {Rate(**_kn(same))}")
     for r in result["failures"]:
         print(
             f"  failed {r['eval_seed']} {r['instruction_id']} [{r['placement']}] {r['src']} -> {r['dst']} "
@@ -225,6 +233,24 @@ def main() -> None:
         f"{result['median_cpu_s_per_episode']:.1f} s CPU per episode; "
         f"{result['retried_episodes']} re-grasped -> {path}"
     )
+
+
+def agreement(rows: Sequence[dict[str, Any]], baseline: Path) -> dict[str, Any]:
+    """Episodes of `rows` also in the `baseline` result: how many got its verdict, the others listed."""
+    before = {(r["eval_seed"], r["instruction_id"]): r for r in json.loads(baseline.read_text())["episodes"]}
+    pairs = [(r, before[(r["eval_seed"], r["instruction_id"])]) for r in rows
+             if (r["eval_seed"], r["instruction_id"]) in before]
+    cpu_ratio = [new["cpu_s"] / old["cpu_s"] for new, old in pairs if old["cpu_s"] > 0]
+    return {
+        "baseline": str(baseline),
+        "baseline_date": json.loads(baseline.read_text())["machine"]["date"],
+        "same_verdict": Rate.of(new["success"] == old["success"] for new, old in pairs).to_dict(),
+        "median_cpu_ratio_to_baseline": round(statistics.median(cpu_ratio), 3) if cpu_ratio else None,
+        "differ": [{"eval_seed": new["eval_seed"], "instruction_id": new["instruction_id"],
+                    "src": new["src"], "dst": new["dst"], "placement": new["placement"],
+                    "now": new["reason"], "baseline": old["reason"]}
+                   for new, old in pairs if new["success"] != old["success"]],
+    }
 
 
 def _finished(log_path: Path, episodes: Sequence[Episode]) -> list[dict[str, Any]]:

@@ -45,6 +45,9 @@ the CPU seconds per re-simulated trial, in this process (one core), with the sha
 `mj_step`; the same recordings are also replayed without re-simulation (SR unknown), and the
 re-simulated verdicts are compared with the recorded ones.
 
+`--sections` measures only those named; the others keep their figures from the last result file,
+and `measured` says when and at which commit each section ran.
+
     python -m bench.bench_replay --rounds 3
     python -m bench.bench_replay --rounds 1 --sections scale real --real runs/paper_sim
 """
@@ -65,7 +68,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from bench.machine import write_result
+from bench.machine import RESULTS_DIR, write_result
 from toolkit.thread_pools import thread_pool_env
 
 os.environ.update(thread_pool_env())
@@ -498,9 +501,8 @@ def batching(reps: int) -> dict[str, Any]:
 def resim(scenes: int, per_scene: int) -> dict[str, Any]:
     """CPU seconds per re-simulated trial, in this process (one core), on copies whose recorded choice
     is unset (module docstring), against the same recordings replayed without re-simulation."""
+    import toolkit.sim  # noqa: F401, I001  (selects MUJOCO_GL before mujoco loads: first)
     import mujoco
-
-    import toolkit.sim  # noqa: F401  (selects MUJOCO_GL before mujoco renders)
     from toolkit.evaluate import replay
     from toolkit.evaluate.evaluate import plan_replay
 
@@ -600,7 +602,10 @@ def main() -> None:
         print(f"built {full} in {time.perf_counter() - t0:.0f} s", flush=True)
     from toolkit.trials.run import git_commit
 
-    result: dict[str, Any] = {"copies": COPIES_NOTE, "source": str(SOURCE), "git_commit": git_commit()}
+    chosen = [name for name in SECTIONS if name in args.sections and (name != "real" or args.real)]
+    # Sections not measured this time keep their earlier figures, each with its own date and commit.
+    result = _earlier_sections(keep=[name for name in SECTIONS if name not in chosen])
+    result.update({"copies": COPIES_NOTE, "source": str(SOURCE)})
     # Scale first, while this process is small: a child's peak RSS starts from its parent's at the fork.
     sections = {
         "scale": lambda: scale(full, sorted(args.scales), args.rounds, args.workers),
@@ -609,11 +614,11 @@ def main() -> None:
         "reuse": lambda: reuse(full, args.rounds),
         "resim": lambda: resim(1, args.resim_per_scene),
     }
-    chosen = [name for name in SECTIONS if name in args.sections and (name != "real" or args.real)]
     for name in chosen:
         run_section = sections[name]
         print(f"{name}:", flush=True)
         result[name] = run_section()
+        result["measured"][name] = {"date": _now(), "git_commit": git_commit()}
         if name == "scale" and "600" in result["scale"]["by_size"]:
             target = result["scale"]["by_size"]["600"]
             result["target_600"] = {
@@ -626,6 +631,28 @@ def main() -> None:
         path = write_result("replay", result, "mcap")  # after each section: a late failure keeps the rest
         print(json.dumps(result[name])[:2000], flush=True)
     print(f"wrote {path}")
+
+
+def _earlier_sections(keep: list[str]) -> dict[str, Any]:
+    """The sections named in `keep` from the last result file, with when and at which commit each ran."""
+    path = RESULTS_DIR / "replay.json"
+    earlier = json.loads(path.read_text()) if path.is_file() else {}
+    stamps = earlier.get("measured", {})
+    kept: dict[str, Any] = {"measured": {}}
+    for name in keep:
+        if name in earlier:
+            kept[name] = earlier[name]
+            kept["measured"][name] = stamps.get(name, {"date": earlier["machine"]["date"],
+                                                       "git_commit": earlier.get("git_commit")})
+            if name == "scale" and "target_600" in earlier:
+                kept["target_600"] = earlier["target_600"]
+    return kept
+
+
+def _now() -> str:
+    import datetime as dt
+
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
 
 
 def _read_index(run: Path) -> Any:

@@ -109,3 +109,26 @@ def test_proposal_labels_may_replace_the_instance_mask(scene: tuple[World, ViewF
     target = target_points(box.box_xyxy, frame.observation, relabelled)
     assert target.label == 1000
     assert target.pixel_count == box.visible_px
+
+
+def test_resting_objects_sleep_and_their_contacts_are_still_judged() -> None:
+    import mujoco
+
+    from toolkit.sim.robot import MotionConfig
+    from toolkit.sim.world import all_contacts
+
+    catalog = default_catalog()
+    spec = sample_scene(11, catalog, object_range=EVAL_OBJECT_RANGE)
+    counts = {}
+    for sleep in (True, False):
+        world = rebuild(spec, catalog)
+        robot = SimRobot(world, motion=MotionConfig(sleep=sleep))
+        assert bool(world.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP) is sleep
+        robot.wait(1.0)  # the parked arm and the settled objects stand still
+        counts[sleep] = (world.data.ncon, len(all_contacts(world)))
+        # Reading every contact leaves sleeping switched on.
+        assert bool(world.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP) is sleep
+    asleep_ncon, asleep_all = counts[True]
+    awake_ncon, awake_all = counts[False]
+    assert asleep_ncon < asleep_all  # a step computes no contacts of sleeping bodies...
+    assert asleep_all == awake_all == awake_ncon > 0  # ...but all_contacts finds every one

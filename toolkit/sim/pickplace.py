@@ -33,7 +33,7 @@ from toolkit.sim.robot import MotionConfig, SimRobot, StepHook
 from toolkit.sim.scene import SceneSpec, rebuild
 from toolkit.sim.skills import SkillConfig, pick, place, retreat
 from toolkit.sim.success import SuccessConfig, check_success, settle_object
-from toolkit.sim.world import World
+from toolkit.sim.world import World, all_contacts
 
 log = logging.getLogger(__name__)
 
@@ -164,8 +164,8 @@ def held_instance(world: World, robot: SimRobot) -> int | None:
     robot_geoms = set(robot.robot_geoms().tolist())
     by_body = {inst.body_id: inst.index for inst in world.instances}
     counts: dict[int, int] = {}
-    model, data = world.model, world.data
-    for c in data.contact[: data.ncon]:
+    model = world.model
+    for c in all_contacts(world):
         g1, g2 = int(c.geom1), int(c.geom2)
         for mine, other in ((g1, g2), (g2, g1)):
             body = int(model.geom_bodyid[other])

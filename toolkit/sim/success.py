@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from toolkit.sim.world import ROBOT_LABEL, World
+from toolkit.sim.world import ROBOT_LABEL, World, all_contacts
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ def check_success(world: World, src_index: int, dst_index: int,
     labels = world.body_label_table()
     table_geoms = {model.geom("table").id, model.geom("floor").id}
     touches_robot = touches_table = touches_dst = False
-    for c in data.contact[: data.ncon]:
+    for c in all_contacts(world):
         g1, g2 = int(c.geom1), int(c.geom2)
         b1, b2 = int(model.geom_bodyid[g1]), int(model.geom_bodyid[g2])
         if src not in (b1, b2):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -81,6 +82,23 @@ class World:
         """(position, quaternion wxyz) of instance `index` now."""
         body = self.instances[index].body_id
         return self.data.xpos[body].copy(), self.data.xquat[body].copy()
+
+
+def all_contacts(world: World) -> Any:
+    """`data.contact` of the current state with every contact in it, sleeping bodies' included.
+
+    With island sleeping on (`MotionConfig.sleep`) MuJoCo skips collisions between bodies that
+    sleep, so the contacts of objects at rest are missing after a step. A forward pass with
+    sleeping off computes them all; it integrates nothing, so positions and velocities stay.
+    """
+    model, data = world.model, world.data
+    flags = int(model.opt.enableflags)
+    sleep = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    if flags & sleep:
+        model.opt.enableflags = flags & ~sleep
+        mujoco.mj_forward(model, data)
+        model.opt.enableflags = flags
+    return data.contact[: data.ncon]
 
 
 def build_world(
