@@ -19,6 +19,8 @@ picks the "found" thresholds that maximise balanced found/not-found accuracy
 and writes them into the checkpoint's JSON.
 
 Run:  .venv/bin/python -m bench.bench_matcher --episodes 120 --hard-episodes 120
+      .venv/bin/python -m bench.bench_matcher --episodes 0 --hard-episodes 120 --seed-base 970000000 \
+          --no-baseline --name matcher_hard_seed970M   (the hard tier on seeds of its own)
 """
 
 from __future__ import annotations
@@ -133,6 +135,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, default=None)
     parser.add_argument("--calibrate", action="store_true", help="write found-thresholds into the checkpoint")
     parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument("--name", default="matcher", help="result file name under bench/results/")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads for queries (one query is a batch of ~8 crops: a second thread "
                              "only adds synchronisation on shared cores)")
@@ -185,11 +188,13 @@ def main() -> None:
         "match_defaults": defaults,
         "command": f".venv/bin/python -m bench.bench_matcher --episodes {args.episodes}"
                    + f" --hard-episodes {hard_requested}"
-                   + (f" --seed-base {args.seed_base}" if args.seed_base != EVAL_SEED_BASE else ""),
+                   + (f" --seed-base {args.seed_base}" if args.seed_base != EVAL_SEED_BASE else "")
+                   + (" --no-baseline" if args.no_baseline else "")
+                   + (f" --name {args.name}" if args.name != "matcher" else ""),
         "results": results,
     }
     if not args.calibrate:
-        print("wrote", write_result("matcher", report, "scikit-learn"))
+        print("wrote", write_result(args.name, report, "scikit-learn"))
     for r in results:
         for tier, by_views in r["by_tier"].items():
             line = ", ".join(f"{k} views {_rate(v['identification'])}" for k, v in by_views.items())

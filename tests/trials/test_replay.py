@@ -202,3 +202,20 @@ def test_an_unknown_ablation_is_refused_by_name(run_copy: Path) -> None:
         "--matcher", config.matcher_dir,
     ])
     assert result.exit_code == 1 and "unknown ablation 'colour'" in result.output
+
+
+def test_the_matchers_scorer_follows_the_run_unless_chosen(run_copy: Path) -> None:
+    import json
+
+    config = _config()
+    models = ["--imdetr", config.imdetr_dir, "--matcher", config.matcher_dir, "--workers", "1",
+              "--no-progress"]
+    for scorer, expected in ((None, "svm"), ("cosine", "cosine")):
+        out = run_copy / f"eval-{expected}"
+        chosen = [] if scorer is None else ["--scorer", scorer]
+        result = CliRunner().invoke(app, ["evaluate", str(run_copy), "--out", str(out), *models, *chosen])
+        assert result.exit_code == 0, result.output
+        scored = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["scored"]
+        assert scored["match_scorer"] == expected
+    refused = CliRunner().invoke(app, ["evaluate", str(run_copy), *models, "--scorer", "knn"])
+    assert refused.exit_code == 1 and "--scorer must be one of svm, cosine, got 'knn'" in refused.output

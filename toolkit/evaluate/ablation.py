@@ -2,6 +2,8 @@
 
     nametk evaluate RUN --ablation views        memorised views per name: 4, 2, 1
     nametk evaluate RUN --ablation matcher      ArcFace + SVM (the checkpoint) vs frozen EfficientNet-Lite0
+    nametk evaluate RUN --ablation scorer       the matcher's scoring: the paper's SVM per candidate vs
+                                                the highest cosine similarity to a memorised view
     nametk evaluate RUN --ablation match_rule   the paper's most matched candidate vs "not found" below
                                                 the matcher's threshold
     nametk evaluate RUN --ablation grammar      I-MDETR's phrase grammar on vs off
@@ -10,7 +12,7 @@
 
 Each variant is a full evaluation folder (`OUT/<variant>/trials.parquet`,
 `metrics.json`), so `nametk report` and `nametk report compare` work on
-it. Variants of the matcher (views, matcher, match_rule) only change the
+it. Variants of the matcher (views, matcher, scorer, match_rule) only change the
 with-naming condition, so only it is replayed for them. `OUT/ablation.json`
 and `OUT/ablation.md` hold the table: per variant and condition, the
 manipulation SR (all, ambiguous), BR, the naming SR per naming trial, the
@@ -36,7 +38,7 @@ from toolkit.evaluate.statistics import Rate, compare_paired
 if TYPE_CHECKING:
     from toolkit.executor import Backend
 
-ABLATIONS = ("naming", "views", "matcher", "match_rule", "grammar", "checkpoint")
+ABLATIONS = ("naming", "views", "matcher", "scorer", "match_rule", "grammar", "checkpoint")
 BOTH = ("without_naming", "with_naming")
 
 
@@ -63,6 +65,11 @@ def variants(ablation: str, base: ReplayConfig, against: Path | None = None) -> 
         return [
             Variant("ArcFace + SVM", base, ("with_naming",)),
             Variant("frozen EfficientNet-Lite0", frozen, ("with_naming",)),
+        ]
+    if ablation == "scorer":
+        return [
+            Variant("ArcFace + SVM", replace(base, match_scorer="svm"), ("with_naming",)),
+            Variant("ArcFace + cosine", replace(base, match_scorer="cosine"), ("with_naming",)),
         ]
     if ablation == "match_rule":
         return [

@@ -12,6 +12,7 @@ from toolkit.executor_options import ExecutorOption, RayAddressOption, chosen_ba
 if TYPE_CHECKING:
     from toolkit.evaluate.replay import ReplayConfig
     from toolkit.executor import Backend
+    from toolkit.trials.pipeline import Manipulation
 
 
 def evaluate(
@@ -23,6 +24,10 @@ def evaluate(
     matcher: Annotated[Path | None, typer.Option(help="matcher checkpoint (default: the run's)")] = None,
     views: Annotated[
         int | None, typer.Option(help="views memorised per name, 1-4 (default: all recorded)")
+    ] = None,
+    scorer: Annotated[
+        str | None,
+        typer.Option(help="the matcher's scoring, svm (the paper's) or cosine (default: the run's pipeline)"),
     ] = None,
     resim: Annotated[
         bool, typer.Option(help="re-simulate trials whose new targets differ from the recorded")
@@ -39,7 +44,8 @@ def evaluate(
     ablation: Annotated[
         str | None,
         typer.Option(
-            help="evaluate variants into one table: naming, views, matcher, match_rule, grammar, checkpoint"
+            help="evaluate variants into one table: naming, views, matcher, scorer, match_rule, grammar, "
+            "checkpoint"
         ),
     ] = None,
     against: Annotated[
@@ -70,19 +76,29 @@ def evaluate(
         nametk evaluate runs/robot --annotations annotations/robot --out runs/robot/eval
 
         nametk evaluate runs/demo --ablation views --out runs/demo/ablation-views
+
+        nametk evaluate runs/paper_sim --ablation scorer --resim --out runs/paper_sim/ablation-scorer
     """
     from toolkit.errors import TrialError
     from toolkit.evaluate.evaluate import evaluate_run
     from toolkit.evaluate.metrics import summary_lines
     from toolkit.evaluate.replay import ReplayConfig
+    from toolkit.trials.pipeline import MATCH_SCORERS
 
     if views is not None and not 1 <= views <= 4:
         raise TrialError(f"--views must be 1-4, got {views}")
     dirs = _run_checkpoints(run_dir) if imdetr is None or matcher is None else {}
+    # The matcher decides as the run did unless told otherwise, so an unchanged model replays the recording.
+    recorded = _recorded_manipulation(run_dir)
+    scorer = scorer or recorded.match_scorer
+    if scorer not in MATCH_SCORERS:
+        raise TrialError(f"--scorer must be one of {', '.join(MATCH_SCORERS)}, got {scorer!r}")
     config = ReplayConfig(
         imdetr_dir=str((imdetr or Path(dirs["imdetr"])).resolve()),
         matcher_dir=str((matcher or Path(dirs["matcher"])).resolve()),
         views=views,
+        match_rule=recorded.match_rule,
+        match_scorer=scorer,
         resim=resim,
         annotations_dir=str(annotations.resolve()) if annotations is not None else "",
     )
@@ -116,6 +132,19 @@ def _ablation(
                           progress=progress)
     typer.echo((out / "ablation.md").read_text(encoding="utf-8"))
     typer.echo(f"{len(result['variants'])} variants -> {out}")
+
+
+def _recorded_manipulation(run_dir: Path) -> Manipulation:
+    """The [manipulation] settings the run was recorded with (the defaults where it does not say)."""
+    import json
+
+    from toolkit.trials.index import RUN_FILE
+    from toolkit.trials.pipeline import Manipulation
+
+    path = run_dir / RUN_FILE
+    recorded = json.loads(path.read_text(encoding="utf-8")).get("pipeline", {}) if path.is_file() else {}
+    fields = Manipulation.__dataclass_fields__
+    return Manipulation(**{k: v for k, v in recorded.get("manipulation", {}).items() if k in fields})
 
 
 def _run_checkpoints(run_dir: Path) -> dict[str, str]:

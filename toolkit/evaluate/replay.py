@@ -60,12 +60,13 @@ GT_SOURCE = "sim"
 @dataclass(frozen=True)
 class ReplayConfig:
     """What is scored: checkpoint folders, views memorised per name (None: every recorded view),
-    the matcher's rule, the phrase grammar, and whether unknown outcomes are re-simulated."""
+    the matcher's rule and scorer, the phrase grammar, and whether unknown outcomes are re-simulated."""
 
     imdetr_dir: str
     matcher_dir: str
     views: int | None = None
     match_rule: str = "most_matched"
+    match_scorer: str = "svm"
     phrase_grammar: bool = True
     resim: bool = False
     # A review folder of `nametk annotate pull` ("": none): its labels judge the trials it covers.
@@ -92,7 +93,7 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     from toolkit.annotate.labels import load_annotations
     from toolkit.evaluate.imported import EpisodeNaming
     from toolkit.evaluate.reuse import SharedEmbeddings, SharedLooks
-    from toolkit.matcher.matching import FewShotMatcher
+    from toolkit.matcher.matching import FewShotMatcher, MatchConfig
     from toolkit.matcher.memory import ObjectMemory
     from toolkit.trials.run import _models
     from toolkit.trials.system import System
@@ -102,7 +103,8 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     annotations = load_annotations(Path(task.run_dir), Path(folder)) if folder else {}
     with ObjectMemory(":memory:") as memory:
         shared = SharedEmbeddings(embedder)  # a view's candidate crops embedded once (reuse.py)
-        matcher = FewShotMatcher(shared, memory) if task.condition == "with_naming" else None
+        scoring = MatchConfig(scorer=task.config.match_scorer)
+        matcher = FewShotMatcher(shared, memory, config=scoring) if task.condition == "with_naming" else None
         system = System(imdetr, matcher, match_rule=task.config.match_rule)
         named: dict[int, bool] = {}
         looks = SharedLooks()  # each distinct observation perceived and encoded once (reuse.py)

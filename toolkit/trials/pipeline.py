@@ -13,6 +13,8 @@ A pipeline file is TOML with these tables (every key optional unless said;
     [naming]        views = 4                        views memorised per named object (1-4)
     [manipulation]  match_rule = "most_matched"      the paper's rule: the best candidate
                                 | "threshold"        stop with "not found" below the matcher's threshold
+                    match_scorer = "svm"             the paper's: an SVM per candidate (matching.py)
+                                | "cosine"           the highest cosine similarity to a memorised view
                     pick_attempts = 2
     [recording]     enabled = true, execution_hz = 5.0, execution_width = 320,
                     execution_height = 240, jpeg_quality = 90
@@ -40,6 +42,7 @@ from toolkit.tables import record_from_table
 
 CONDITIONS = ("without_naming", "with_naming")
 MATCH_RULES = ("most_matched", "threshold")
+MATCH_SCORERS = ("svm", "cosine")  # as toolkit.matcher.matching.SCORERS (tested), without importing numpy
 SHIPPED = "shipped"
 
 
@@ -91,11 +94,15 @@ class Naming:
 @dataclass(frozen=True)
 class Manipulation:
     match_rule: str = "most_matched"
+    match_scorer: str = "svm"
     pick_attempts: int = 2
 
     def __post_init__(self) -> None:
         if self.match_rule not in MATCH_RULES:
             raise ConfigError(f"match_rule must be one of {', '.join(MATCH_RULES)}, got {self.match_rule!r}")
+        if self.match_scorer not in MATCH_SCORERS:
+            raise ConfigError(f"match_scorer must be one of {', '.join(MATCH_SCORERS)}, "
+                              f"got {self.match_scorer!r}")
         if self.pick_attempts < 1:
             raise ConfigError(f"pick_attempts must be at least 1, got {self.pick_attempts}")
 

@@ -274,7 +274,7 @@ def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool = True) -> t
 
 def run_scene_task(task: SceneTask) -> list[TrialResult]:
     """Run a scene's trials in order (worker side); finished trials are read back, not re-run."""
-    from toolkit.matcher.matching import FewShotMatcher
+    from toolkit.matcher.matching import FewShotMatcher, MatchConfig
     from toolkit.matcher.memory import ObjectMemory
     from toolkit.sim.catalog import default_catalog
     from toolkit.trials.system import System
@@ -289,7 +289,8 @@ def run_scene_task(task: SceneTask) -> list[TrialResult]:
         (run_dir / MEMORY_DIR).mkdir(parents=True, exist_ok=True)
         memory = ObjectMemory(run_dir / MEMORY_DIR / f"{task.table_scene_id}.sqlite")
     try:
-        matcher = None if memory is None else FewShotMatcher(embedder, memory)
+        scoring = MatchConfig(scorer=pipeline.manipulation.match_scorer)
+        matcher = None if memory is None else FewShotMatcher(embedder, memory, config=scoring)
         system = System(imdetr, matcher, match_rule=pipeline.manipulation.match_rule)
         named: dict[int, bool] = {}
         results = []
