@@ -213,16 +213,16 @@ def main() -> None:
     }
     path = write_result(args.name, result, "gymnasium-robotics")
     print(f"{len(rows)} of {len(episodes)} planned episodes run")
-    print(f"ceiling (destinations the source fits): {Rate(**_kn(result['ceiling']))} (target >= 95%)")
+    print(f"ceiling (destinations the source fits): {Rate.from_dict(result['ceiling'])} (target >= 95%)")
     print(
-        f"all pick-and-place: {Rate(**_kn(result['all_pick_and_place']))}; "
-        f"stress share (awkward): {Rate(**_kn(result['stress_share']))}"
+        f"all pick-and-place: {Rate.from_dict(result['all_pick_and_place'])}; "
+        f"stress share (awkward): {Rate.from_dict(result['stress_share'])}"
     )
     for placement, rate in result["by_placement"].items():
-        print(f"  {placement or 'unknown':8} {Rate(**_kn(rate))}")
+        print(f"  {placement or 'unknown':8} {Rate.from_dict(rate)}")
     if args.baseline:
         same = result["agreement_with_baseline"]["same_verdict"]
-        print(f"same verdict as {args.baseline}: {Rate(**_kn(same))}")
+        print(f"same verdict as {args.baseline}: {Rate.from_dict(same)}")
     for r in result["failures"]:
         print(
             f"  failed {r['eval_seed']} {r['instruction_id']} [{r['placement']}] {r['src']} -> {r['dst']} "
@@ -265,9 +265,6 @@ def _finished(log_path: Path, episodes: Sequence[Episode]) -> list[dict[str, Any
                 found[key] = row
     return list(found.values())
 
-
-def _kn(rate: dict[str, Any]) -> dict[str, int]:
-    return {"k": int(rate["k"]), "n": int(rate["n"])}
 
 
 if __name__ == "__main__":

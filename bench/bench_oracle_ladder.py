@@ -398,14 +398,10 @@ def main() -> None:
     for condition, per_rung in result["sr"].items():
         print(condition)
         for rung, rates in per_rung.items():
-            print(
-                f"  {RUNGS.index(rung)} {rung:16} {Rate(**_kn(rates['all']))}  failures {rates['failures']}"
-            )
+            all_rate = Rate.from_dict(rates["all"])
+            print(f"  {RUNGS.index(rung)} {rung:16} {all_rate}  failures {rates['failures']}")
     print(f"-> {path}")
 
-
-def _kn(rate: dict[str, Any]) -> dict[str, int]:
-    return {"k": int(rate["k"]), "n": int(rate["n"])}
 
 
 if __name__ == "__main__":

@@ -214,17 +214,14 @@ def main() -> None:
         "rewritten_destination_first_training_templates",
     ):
         g = result[group]
-        print(f"{group:48} names {Rate(**_kn(g['name_role_accuracy']))}; "
-              f"phrase right {Rate(**_kn(g['name_role_accuracy_given_phrase']))}")
+        print(f"{group:48} names {Rate.from_dict(g['name_role_accuracy'])}; "
+              f"phrase right {Rate.from_dict(g['name_role_accuracy_given_phrase'])}")
         print(
-            f"{'':48} roles {Rate(**_kn(g['roles_right']))}; "
-            f"text order {Rate(**_kn(g['roles_right_text_order']))}"
+            f"{'':48} roles {Rate.from_dict(g['roles_right'])}; "
+            f"text order {Rate.from_dict(g['roles_right_text_order'])}"
         )
     print(f"-> {path}")
 
-
-def _kn(rate: dict[str, Any]) -> dict[str, int]:
-    return {"k": int(rate["k"]), "n": int(rate["n"])}
 
 
 if __name__ == "__main__":

@@ -7,8 +7,9 @@ interval, so a reader can tell 19/20 from 950/1000.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 Z_95 = 1.959963984540054
 # Bootstrap resamples drawn at a time: 500 x n indices, not 10,000 x n (96 MB for 600 pairs), so an
@@ -28,6 +29,11 @@ class Rate:
     def of(cls, outcomes: Iterable[bool]) -> Rate:
         values = list(outcomes)
         return cls(k=sum(bool(v) for v in values), n=len(values))
+
+    @classmethod
+    def from_dict(cls, raw: Mapping[str, Any]) -> Rate:
+        """The rate of a `to_dict` (as results files keep it)."""
+        return cls(k=int(raw["k"]), n=int(raw["n"]))
 
     @property
     def value(self) -> float:
