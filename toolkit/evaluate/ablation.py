@@ -105,7 +105,7 @@ def run_ablation(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate every variant into OUT/<variant>/ and write OUT/ablation.json and OUT/ablation.md."""
-    from toolkit.evaluate.evaluate import evaluate_run
+    from toolkit.evaluate.evaluate import evaluate_run, replay_settings
 
     chosen = variants(ablation, base, against)
     tables = {}
@@ -117,7 +117,7 @@ def run_ablation(
         tables[variant.name] = table
     rows = ablation_rows(tables)
     result = {"ablation": ablation, "run_dir": str(run_dir), "variants": [
-        {"name": v.name, "folder": _folder(v.name), "scored": dataclasses.asdict(v.config)} for v in chosen
+        {"name": v.name, "folder": _folder(v.name), "scored": replay_settings(v.config)} for v in chosen
     ], "rows": rows}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "ablation.json").write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")

@@ -109,13 +109,30 @@ def _scored_facts(config: ReplayConfig) -> dict[str, Any]:
     from toolkit.trials.run import checkpoint_sha256, git_commit
 
     return {
-        **asdict(config),
+        **replay_settings(config),
         "checkpoints": {
             model: checkpoint_sha256(Path(folder)) if Path(folder).is_dir() else folder
             for model, folder in (("imdetr", config.imdetr_dir), ("matcher", config.matcher_dir))
         },
         "git_commit": git_commit(),
     }
+
+
+def replay_settings(config: ReplayConfig) -> dict[str, Any]:
+    """The replay's settings as reports keep them, folders under the working directory relative."""
+    folders = ("imdetr_dir", "matcher_dir", "annotations_dir")
+    return {**asdict(config), **{key: _portable(getattr(config, key)) for key in folders}}
+
+
+def _portable(folder: str) -> str:
+    """A folder under the working directory as a relative path, so that a committed report names no
+    machine's home; others as given (the hashes beside them say what was scored either way)."""
+    if not folder:
+        return folder
+    try:
+        return str(Path(folder).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return folder
 
 
 def _run_facts(run_dir: Path) -> dict[str, Any]:
