@@ -182,7 +182,8 @@ class SimRobot:
             # Most of an episode's physics is objects standing still while the arm moves elsewhere;
             # asleep, they cost nothing until something touches them (about 3x less CPU per episode).
             # Contacts between sleeping bodies are then not computed: judge with `all_contacts`.
-            # Set before the IK's scratch data is made: data made with sleeping off starts asleep.
+            # Set before the IK's scratch data is made: with scratch data made while sleeping was off,
+            # the IK found no solution for any target.
             model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self._scratch = mujoco.MjData(model)
         self._steps = 0
