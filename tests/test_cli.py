@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from toolkit.cli import app
+from toolkit.cli import app, help_text
 
 runner = CliRunner()
 
@@ -36,6 +36,39 @@ def test_every_command_has_help_with_an_example(path: list[str]) -> None:
     result = runner.invoke(app, [*path, "--help"])
     assert result.exit_code == 0, result.output
     assert "Example:" in result.output and "nametk" in result.output
+
+
+def test_help_joins_the_lines_of_a_paragraph_and_keeps_examples_and_items() -> None:
+    doc = """Summary that
+    goes on.
+
+    A paragraph
+    of two lines.
+
+    - an item
+    - another
+
+    Example:
+
+        nametk run a.toml --out runs/a
+        nametk run b.toml --out runs/b
+    """
+    assert help_text(doc) == (
+        "Summary that goes on.\n\nA paragraph of two lines.\n\n- an item\n- another\n\nExample:\n\n"
+        "    nametk run a.toml --out runs/a\n    nametk run b.toml --out runs/b"
+    )
+
+
+@pytest.mark.parametrize("path", _leaf_commands(), ids=" ".join)
+def test_no_command_help_breaks_its_prose_mid_paragraph(path: list[str]) -> None:
+    import typer.main
+
+    command = typer.main.get_command(app)
+    for name in path:
+        command = command.commands[name]  # type: ignore[attr-defined]
+    for paragraph in (command.help or "").split("\n\n"):
+        later_lines = paragraph.splitlines()[1:]
+        assert all(line.startswith((" ", "- ", "* ")) for line in later_lines), paragraph
 
 
 def test_sim_scene_writes_views_and_a_contact_sheet(tmp_path: Path) -> None:

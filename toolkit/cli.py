@@ -15,6 +15,7 @@ from toolkit.thread_pools import thread_pool_env
 os.environ.update(thread_pool_env())
 
 import functools
+import inspect
 import logging
 from collections.abc import Callable
 from pathlib import Path
@@ -54,8 +55,28 @@ def _reports_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def help_text(doc: str | None) -> str:
+    """A command's docstring as its `--help`: each paragraph's lines joined into one, so that the
+    terminal wraps the prose (typer keeps a docstring's single line breaks, and source lines wider
+    than the terminal then wrap into ragged lines). Indented lines (the examples) and list items
+    keep their own lines."""
+    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
+    return "\n\n".join(_joined_lines(paragraph) for paragraph in paragraphs)
+
+
+def _joined_lines(paragraph: str) -> str:
+    lines: list[str] = []
+    for line in paragraph.splitlines():
+        keeps_its_line = line.startswith((" ", "- ", "* "))
+        if lines and not keeps_its_line and not lines[-1].startswith(" "):
+            lines[-1] += " " + line.strip()
+        else:
+            lines.append(line)
+    return "\n".join(lines)
+
+
 def _command(app: typer.Typer, name: str, fn: Callable[..., Any]) -> None:
-    app.command(name)(_reports_errors(fn))
+    app.command(name, help=help_text(fn.__doc__))(_reports_errors(fn))
 
 
 app = typer.Typer(

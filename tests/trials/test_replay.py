@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -12,15 +13,19 @@ from typer.testing import CliRunner
 from toolkit.cli import app
 from toolkit.evaluate.evaluate import evaluate_run
 from toolkit.evaluate.replay import ReplayConfig
-from toolkit.trials.index import write_index
+from toolkit.trials.index import RUN_FILE, write_index
 from toolkit.trials.records import TrialResult
 from toolkit.trials.run import checkpoint_dirs
 
 
-def _config(**changes: object) -> ReplayConfig:
+def _shipped_dirs() -> dict[str, Path]:
     from toolkit.trials.pipeline import parse_pipeline
 
-    dirs = checkpoint_dirs(parse_pipeline("", source="-"))
+    return checkpoint_dirs(parse_pipeline("", source="-"))
+
+
+def _config(**changes: object) -> ReplayConfig:
+    dirs = _shipped_dirs()
     return ReplayConfig(imdetr_dir=str(dirs["imdetr"]), matcher_dir=str(dirs["matcher"]), **changes)  # type: ignore[arg-type]
 
 
@@ -33,7 +38,14 @@ def run_copy(tmp_path: Path, named_right: tuple[Path, list[TrialResult]]) -> Pat
     return copy
 
 
-def test_replaying_an_unchanged_model_reproduces_the_recorded_outcomes(run_copy: Path) -> None:
+def test_replaying_an_unchanged_model_reproduces_the_recorded_outcomes(
+    run_copy: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])  # the checkout, where the checkpoints are
+    absolute = {model: str(folder.resolve()) for model, folder in _shipped_dirs().items()}
+    # As `nametk run` keeps them: absolute, the replay's defaults.
+    run_file = {"run_id": "r", "provenance": {"checkpoint_dirs": json.dumps(absolute)}}
+    (run_copy / RUN_FILE).write_text(json.dumps(run_file), encoding="utf-8")
     table, metrics = evaluate_run(run_copy, run_copy / "eval", _config(), workers=1, progress=False)
     recorded = pd.read_parquet(run_copy / "trials.parquet").set_index("trial_id")
     assert set(table["status"]) == {"evaluated"}
@@ -45,6 +57,10 @@ def test_replaying_an_unchanged_model_reproduces_the_recorded_outcomes(run_copy:
         assert row.gt_source == "sim"
     assert metrics["rates"]["with_naming/manipulation"]["all"]["SR"]["k"] == 1
     assert (run_copy / "eval" / "metrics.json").is_file() and (run_copy / "eval" / "trials.parquet").is_file()
+    # Folders under the working directory are named relative to it, so a committed report travels.
+    shipped = {"imdetr": "toolkit/checkpoints/imdetr", "matcher": "toolkit/checkpoints/matcher"}
+    assert json.loads(metrics["run"]["provenance"]["checkpoint_dirs"]) == shipped
+    assert (metrics["scored"]["imdetr_dir"], metrics["scored"]["matcher_dir"]) == tuple(shipped.values())
 
 
 def test_fewer_memorised_views_are_a_replay_option(run_copy: Path) -> None:
@@ -174,7 +190,6 @@ def test_a_recording_missing_a_topic_or_of_a_newer_schema_is_an_error_for_that_f
 
 
 def test_an_ablation_evaluates_each_variant_into_one_table(run_copy: Path) -> None:
-    import json
 
     config = _config()
     out = run_copy / "ablation"
@@ -205,8 +220,6 @@ def test_an_unknown_ablation_is_refused_by_name(run_copy: Path) -> None:
 
 
 def test_the_matchers_scorer_follows_the_run_unless_chosen(run_copy: Path) -> None:
-    import json
-
     config = _config()
     models = ["--imdetr", config.imdetr_dir, "--matcher", config.matcher_dir, "--workers", "1",
               "--no-progress"]

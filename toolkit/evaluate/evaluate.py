@@ -142,9 +142,13 @@ def _run_facts(run_dir: Path) -> dict[str, Any]:
     if not path.is_file():
         return {"run_dir": str(run_dir)}
     raw = json.loads(path.read_text(encoding="utf-8"))
+    provenance = dict(raw.get("provenance") or {})
+    if "checkpoint_dirs" in provenance:  # run.json keeps them absolute: the replay's defaults
+        dirs = json.loads(provenance["checkpoint_dirs"])
+        provenance["checkpoint_dirs"] = json.dumps({m: _portable(f) for m, f in dirs.items()}, sort_keys=True)
     return {
         "run_dir": str(run_dir),
         "run_id": raw.get("run_id"),
-        "provenance": raw.get("provenance"),
+        "provenance": provenance or None,
         "pipeline": raw.get("pipeline", {}).get("source"),
     }
