@@ -54,6 +54,7 @@ from toolkit.evaluate.statistics import Rate
 from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR, load_checkpoint
 from toolkit.model.predict import IMDETR
 from toolkit.progress import progress_bar
+from toolkit.trials.run import portable_path
 
 # Table I of the paper, manipulation process (percent).
 PAPER_TABLE1 = {
@@ -345,7 +346,7 @@ def main() -> None:
     paper = PAPER_TABLE1.get(args.condition, {})
     result = {
         "data": [str(p) for p in paths],
-        "checkpoint": str(args.checkpoint),
+        "checkpoint": portable_path(args.checkpoint),
         "condition": args.condition,
         "precision": model.precision,
         "sets": {

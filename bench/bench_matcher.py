@@ -41,6 +41,7 @@ from toolkit.matcher.embedders import EfficientNetEmbedder, Embedder
 from toolkit.matcher.evaluation import TIERS, Episode, QueryView, build_episode, build_hard_episode
 from toolkit.matcher.matching import FewShotMatcher, MatchConfig
 from toolkit.matcher.memory import ObjectMemory
+from toolkit.trials.run import portable_path
 
 VIEW_COUNTS = (1, 2, 4)
 NAME = "Maru chan"
@@ -178,7 +179,7 @@ def main() -> None:
     report = {
         "task": "memorise from a lone-object scene, find among the proposals of a 6-8-object scene "
                 "with a same-category distractor (easy) or a twin of the target under a nuisance (hard)",
-        "checkpoint": str(folder),
+        "checkpoint": portable_path(folder),
         "seed_base": args.seed_base,
         "episodes_requested": {"easy": args.episodes, "hard": hard_requested},
         "episodes": {tier: sum(e.tier == tier for e in episodes) for tier in TIERS},

@@ -120,23 +120,15 @@ def _scored_facts(config: ReplayConfig) -> dict[str, Any]:
 
 def replay_settings(config: ReplayConfig) -> dict[str, Any]:
     """The replay's settings as reports keep them, folders under the working directory relative."""
+    from toolkit.trials.run import portable_path
+
     folders = ("imdetr_dir", "matcher_dir", "annotations_dir")
-    return {**asdict(config), **{key: _portable(getattr(config, key)) for key in folders}}
-
-
-def _portable(folder: str) -> str:
-    """A folder under the working directory as a relative path, so that a committed report names no
-    machine's home; others as given (the hashes beside them say what was scored either way)."""
-    if not folder:
-        return folder
-    try:
-        return str(Path(folder).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return folder
+    return {**asdict(config), **{key: portable_path(getattr(config, key)) for key in folders}}
 
 
 def _run_facts(run_dir: Path) -> dict[str, Any]:
     from toolkit.trials.index import RUN_FILE
+    from toolkit.trials.run import portable_path
 
     path = run_dir / RUN_FILE
     if not path.is_file():
@@ -145,7 +137,8 @@ def _run_facts(run_dir: Path) -> dict[str, Any]:
     provenance = dict(raw.get("provenance") or {})
     if "checkpoint_dirs" in provenance:  # run.json keeps them absolute: the replay's defaults
         dirs = json.loads(provenance["checkpoint_dirs"])
-        provenance["checkpoint_dirs"] = json.dumps({m: _portable(f) for m, f in dirs.items()}, sort_keys=True)
+        relative = {model: portable_path(folder) for model, folder in dirs.items()}
+        provenance["checkpoint_dirs"] = json.dumps(relative, sort_keys=True)
     return {
         "run_dir": str(run_dir),
         "run_id": raw.get("run_id"),

@@ -118,6 +118,18 @@ def checkpoint_sha256(folder: Path) -> str:
     return digest.hexdigest()
 
 
+def portable_path(folder: str | Path) -> str:
+    """A folder under the working directory as a relative path, so that a committed report or
+    benchmark result names no machine's home; others as given (the hashes kept beside them say what
+    was used either way)."""
+    if not str(folder):
+        return ""
+    try:
+        return str(Path(folder).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(folder)
+
+
 def git_commit() -> str:
     try:
         out = subprocess.run(
