@@ -47,3 +47,24 @@ def test_unknown_template_is_a_catalog_error() -> None:
     broken = catalog["apple"].__class__(**{**catalog["apple"].__dict__, "shape": {"template": "blob"}})
     with pytest.raises(CatalogError, match="unknown shape template 'blob'"):
         add_object(mujoco.MjSpec(), broken, catalog, body_name="b", pos=(0, 0, 0))
+
+
+def _rim_height(catalog_id: str) -> float:
+    shape = default_catalog()[catalog_id].shape
+    return float(shape["size"][2]) if "size" in shape else float(shape["height"])
+
+
+@pytest.mark.parametrize("container", ["black_box", "cardboard_box", "basket", "white_bowl", "blue_bowl"])
+@pytest.mark.parametrize("toy", ["cat_figure", "pig_toy", "rabbit_toy"])
+def test_a_toy_dropped_from_the_rim_rests_on_the_containers_floor(container: str, toy: str) -> None:
+    # What the place skill does when it sees no floor inside: it lets go just above the rim. With
+    # MuJoCo's default contact stiffness the toy's thin base sank through a 5-6 mm floor to the table.
+    from toolkit.sim.success import check_success
+
+    drop_z = TABLE_TOP_Z + _rim_height(container) + 0.02
+    placed = [PlacedObject(container, (0.0, 0.0, TABLE_TOP_Z)), PlacedObject(toy, (0.0, 0.0, drop_z))]
+    world = build_world(placed, default_catalog(), with_robot=False)
+    for _ in range(round(1.5 / world.model.opt.timestep)):
+        mujoco.mj_step(world.model, world.data)
+    verdict = check_success(world, 1, 0)
+    assert verdict.success, verdict.reason

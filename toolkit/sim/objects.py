@@ -25,6 +25,10 @@ G = mujoco.mjtGeom
 # keeps them light enough for a robust grasp.
 OBJECT_DENSITY = 350.0
 OBJECT_FRICTION = (1.0, 0.01, 0.002)
+# Contacts with a container's floor are stiffer than MuJoCo's default (time constant 0.02 s): at the
+# default, a toy dropped from a box's rim (about 1.2 m/s) sank further than the 5-6 mm floor and came
+# to rest on the table under it, judged "on the table". 0.01 s is 5 timesteps, stiff but stable.
+FLOOR_SOLREF = (0.01, 1.0)
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,7 @@ class _Builder:
         alpha: float = 1.0,
         material: str = "",
         mesh: str = "",
+        floor: bool = False,
     ) -> None:
         g = self.body.add_geom()
         g.name = f"{self.prefix}g{self._count}"
@@ -78,6 +83,9 @@ class _Builder:
             g.density = OBJECT_DENSITY
             g.friction = list(OBJECT_FRICTION)
             g.condim = 6  # with rolling friction, so round things come to rest
+            if floor:  # its contacts take the floor's stiffness, whatever touches it
+                g.priority = 1
+                g.solref = list(FLOOR_SOLREF)
         else:
             g.contype = 0
             g.conaffinity = 0
@@ -407,7 +415,7 @@ def _walls(b: _Builder, sx: float, sy: float, sz: float, color: str, material: s
     trays and boxes stepped several times slower).
     """
     t = WALL_M
-    b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, t / 2), (0, 0, t / 2), color, material=material)
+    b.geom(G.mjGEOM_BOX, (sx / 2, sy / 2, t / 2), (0, 0, t / 2), color, material=material, floor=True)
     half, mid = (sz - t) / 2, (sz + t) / 2
     for sign in (-1, 1):
         b.geom(G.mjGEOM_BOX, (t / 2, sy / 2, half), (sign * (sx - t) / 2, 0, mid), color, material=material)
@@ -441,7 +449,7 @@ def _bowl(b: _Builder, p: Mapping[str, Any]) -> Footprint:
     segments = 12
     rr = 0.78 * r
     opening = 2 * (rr - t / 2)
-    b.geom(G.mjGEOM_CYLINDER, (opening / 2, t / 2), (0, 0, t / 2), p["body"], alpha=0.0)
+    b.geom(G.mjGEOM_CYLINDER, (opening / 2, t / 2), (0, 0, t / 2), p["body"], alpha=0.0, floor=True)
     for k in range(segments):
         a = 2 * math.pi * k / segments
         b.geom(
