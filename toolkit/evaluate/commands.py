@@ -138,13 +138,13 @@ def _recorded_manipulation(run_dir: Path) -> Manipulation:
     """The [manipulation] settings the run was recorded with (the defaults where it does not say)."""
     import json
 
+    from toolkit.tables import record_from_table
     from toolkit.trials.index import RUN_FILE
     from toolkit.trials.pipeline import Manipulation
 
     path = run_dir / RUN_FILE
     recorded = json.loads(path.read_text(encoding="utf-8")).get("pipeline", {}) if path.is_file() else {}
-    fields = Manipulation.__dataclass_fields__
-    return Manipulation(**{k: v for k, v in recorded.get("manipulation", {}).items() if k in fields})
+    return record_from_table(Manipulation, recorded.get("manipulation", {}), where=f"{path} [manipulation]")
 
 
 def _run_checkpoints(run_dir: Path) -> dict[str, str]:
