@@ -317,6 +317,8 @@ def main() -> None:
         help="a committed phrasing stress set, scored apart (repeatable)",
     )
     parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR)
+    parser.add_argument("--name", default=None, help="result file name under bench/results/ "
+                        "(default: from the condition and the kind of run)")
     parser.add_argument("--condition", default="without_naming")
     parser.add_argument("--precision", default="fp32", help="fp32 or bf16 (backbone under autocast)")
     parser.add_argument(
@@ -371,6 +373,9 @@ def main() -> None:
                 *(f"--stress {p}" for p in args.stress),
                 *([f"--condition {args.condition}"] if args.condition != "without_naming" else []),
                 *([f"--precision {args.precision}"] if args.precision != "fp32" else []),
+                *([f"--checkpoint {portable_path(args.checkpoint)}"]
+                  if args.checkpoint != DEFAULT_CHECKPOINT_DIR else []),
+                *([f"--name {args.name}"] if args.name else []),
             ]
         ),
     }
@@ -381,7 +386,7 @@ def main() -> None:
         + ("_pooled" if len(paths) > 1 else f"_{single}" if single else "")
         + ("_stress" if args.stress else "")
     )
-    path = write_result(f"imdetr_eval_{args.condition}{suffix}", result)
+    path = write_result(args.name or f"imdetr_eval_{args.condition}{suffix}", result)
     for name, (_, records) in sets.items():
         print_table(f"{name} ({len(records)} instructions)", rate_table(records), paper)
     if len(sets) > 1:

@@ -21,6 +21,9 @@ def imdetr(
     batch_size: Annotated[int, typer.Option(min=1, help="samples per step")] = 16,
     lr: Annotated[float, typer.Option(min=0.0, help="learning rate (AdamW)")] = 3e-4,
     query_mode: Annotated[str, typer.Option(help="proposals | learned")] = "proposals",
+    query_stats: Annotated[
+        bool, typer.Option(help="proposal queries also read their box's colour, depth and size statistics")
+    ] = False,
     precision: Annotated[str, typer.Option(help="auto | bf16 | fp32")] = "auto",
     cache_dir: Annotated[Path | None, typer.Option(help="persist frozen features here")] = None,
     text_augment: Annotated[
@@ -44,7 +47,7 @@ def imdetr(
 
     try:
         config = TrainConfig(
-            model=IMDETRConfig(query_mode=query_mode),  # type: ignore[arg-type]
+            model=IMDETRConfig(query_mode=query_mode, query_stats=query_stats),  # type: ignore[arg-type]
             epochs=epochs,
             batch_size=batch_size,
             lr=lr,

@@ -61,6 +61,9 @@ class IMDETRConfig:
         instruction its role, src or dst (`heads.RoleHead`, trained by
         `toolkit.model.roles` on a frozen network); checkpoints without it
         have it off.
+    query_stats: proposal queries also start from their box's colour, depth and size
+        statistics (`toolkit.model.query_stats`), beside the pooled features and the box;
+        checkpoints without it have it off.
     """
 
     input_hw: tuple[int, int] = (240, 320)
@@ -80,6 +83,7 @@ class IMDETRConfig:
     max_depth_m: float = 3.0
     class_from_sentence: bool = True
     role_head: bool = False
+    query_stats: bool = False
     losses: LossWeights = LossWeights()
 
     def __post_init__(self) -> None:

@@ -8,6 +8,7 @@ memory, and optionally on disk as one safetensors file per image.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 from collections.abc import Sequence
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from toolkit.model.imdetr import IMDETRModel, ModelInputs
 from toolkit.model.precision import autocast
@@ -28,11 +30,13 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ImageFeatures:
-    """rgb_s16 (112, h, w), rgb_s32 (320, h', w'), depth_half (1, H/2, W/2)."""
+    """rgb_s16 (112, h, w), rgb_s32 (320, h', w'), depth_half (1, H/2, W/2); rgb_half (3, H/2, W/2)
+    pixel values, kept only for a network that reads them (`IMDETRConfig.query_stats`)."""
 
     rgb_s16: torch.Tensor
     rgb_s32: torch.Tensor
     depth_half: torch.Tensor
+    rgb_half: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
@@ -74,27 +78,26 @@ class FeatureCache:
             from safetensors.torch import load_file
 
             t = load_file(str(self.cache_dir / f"{key}.safetensors"))
-            feats = ImageFeatures(t["rgb_s16"], t["rgb_s32"], t["depth_half"])
+            feats = ImageFeatures(t["rgb_s16"], t["rgb_s32"], t["depth_half"], t.get("rgb_half"))
             self.images[key] = feats
             return feats
         return None
 
     def put_image(self, key: str, feats: ImageFeatures) -> ImageFeatures:
-        half = ImageFeatures(*(t.detach().to(torch.float16).contiguous() for t in _fields(feats)))
+        fields = _fields(feats).items()
+        half = ImageFeatures(**{k: v.detach().to(torch.float16).contiguous() for k, v in fields})
         self.images[key] = half
         if self.cache_dir is not None:
             from safetensors.torch import save_file
 
-            names = ("rgb_s16", "rgb_s32", "depth_half")
-            save_file(
-                dict(zip(names, _fields(half), strict=True)),
-                str(self.cache_dir / f"{key}.safetensors"),
-            )
+            save_file(_fields(half), str(self.cache_dir / f"{key}.safetensors"))
         return half
 
 
-def _fields(feats: ImageFeatures) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    return feats.rgb_s16, feats.rgb_s32, feats.depth_half
+def _fields(feats: ImageFeatures) -> dict[str, torch.Tensor]:
+    named = {"rgb_s16": feats.rgb_s16, "rgb_s32": feats.rgb_s32, "depth_half": feats.depth_half,
+             "rgb_half": feats.rgb_half}
+    return {k: v for k, v in named.items() if v is not None}
 
 
 def compute_image_features(
@@ -114,8 +117,11 @@ def compute_image_features(
     images = torch.stack([image_tensor(rgb, hw) for rgb in rgbs])
     with autocast(precision):
         s16, s32 = (backbone or model.backbone)(images)
+    rgb_half = F.avg_pool2d(images, 2) if model.config.query_stats else None
     return [
-        ImageFeatures(s16[i].float(), s32[i].float(), depth_tensor(depth, hw))
+        ImageFeatures(
+            s16[i].float(), s32[i].float(), depth_tensor(depth, hw), None if rgb_half is None else rgb_half[i]
+        )
         for i, depth in enumerate(depths)
     ]
 
@@ -189,18 +195,22 @@ def collate(
         text_pad=text_pad,
         proposals=boxes,
         query_pad=query_pad,
+        rgb_half=_stacked_rgb_half(images),
     )
+
+
+def _stacked_rgb_half(images: Sequence[ImageFeatures]) -> torch.Tensor | None:
+    halves = [f.rgb_half for f in images]
+    if any(h is None for h in halves):
+        return None
+    return torch.stack([h for h in halves if h is not None]).float()
 
 
 def learned_query_inputs(inputs: ModelInputs, num_queries: int) -> ModelInputs:
     """Replace the proposal queries by ``num_queries`` unpadded learned-query slots."""
     b = inputs.text_pad.shape[0]
-    return ModelInputs(
-        rgb_s16=inputs.rgb_s16,
-        rgb_s32=inputs.rgb_s32,
-        depth_half=inputs.depth_half,
-        text_hidden=inputs.text_hidden,
-        text_pad=inputs.text_pad,
+    return dataclasses.replace(
+        inputs,
         proposals=torch.full((b, num_queries, 4), 0.5),
         query_pad=torch.zeros(b, num_queries, dtype=torch.bool),
     )

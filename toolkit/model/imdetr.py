@@ -13,6 +13,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from toolkit.errors import ModelError
 from toolkit.model.backbone import RGB_S16_CHANNELS, RGB_S32_CHANNELS, DepthBranch, RGBBackbone
 from toolkit.model.config import IMDETRConfig
 from toolkit.model.heads import (
@@ -25,6 +26,7 @@ from toolkit.model.heads import (
     TextHeads,
 )
 from toolkit.model.position_encoding import sine_position_2d, sine_position_boxes
+from toolkit.model.query_stats import STATS_DIM, query_stats
 from toolkit.model.text_encoder import TEXT_HIDDEN_DIM, TextEncoder
 from toolkit.model.transformer import CrossModalTransformer
 
@@ -43,6 +45,8 @@ class ModelInputs:
     proposals: (B, Q, 4) normalised cxcywh query boxes (zeros where padded;
         ignored in ``learned`` mode).
     query_pad: (B, Q) bool, True = padding query.
+    rgb_half: (B, 3, H/2, W/2) pixel values 0..255 at half the input size; needed only by a
+        network with ``config.query_stats``.
     """
 
     rgb_s16: torch.Tensor
@@ -52,6 +56,7 @@ class ModelInputs:
     text_pad: torch.Tensor
     proposals: torch.Tensor
     query_pad: torch.Tensor
+    rgb_half: torch.Tensor | None = None
 
 
 def roi_pool(feature_map: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -121,6 +126,7 @@ class IMDETRModel(nn.Module):
         )
         self.box_embed = MLP(4, d, d, 2)
         self.box_pos = nn.Linear(d, d)
+        self.stats_embed = MLP(STATS_DIM, d, d, 2) if config.query_stats else None
         self.query_embed = nn.Embedding(config.num_queries, d)
         self.box_head = BoxHead(d)
         self.soft_token_head = SoftTokenHead(d, self.text_encoder.max_tokens)
@@ -150,8 +156,15 @@ class IMDETRModel(nn.Module):
         boxes = inputs.proposals
         fmap = image_memory.transpose(1, 2).reshape(b, -1, h, w)
         content = roi_pool(fmap, boxes) + self.box_embed(boxes)
+        if self.stats_embed is not None:
+            content = content + self.stats_embed(self._stats(inputs))
         pos = self.box_pos(sine_position_boxes(boxes, self.config.d_model))
         return content, pos, boxes
+
+    def _stats(self, inputs: ModelInputs) -> torch.Tensor:
+        if inputs.rgb_half is None:
+            raise ModelError("this network reads its proposals' statistics: it needs the half-size RGB input")
+        return query_stats(inputs.rgb_half, inputs.depth_half, inputs.proposals)
 
     def forward(self, inputs: ModelInputs) -> dict[str, torch.Tensor]:
         image, h, w = self._image_tokens(inputs)
