@@ -26,7 +26,7 @@ from toolkit.model.heads import (
     TextHeads,
 )
 from toolkit.model.position_encoding import sine_position_2d, sine_position_boxes
-from toolkit.model.query_stats import STATS_DIM, query_stats
+from toolkit.model.query_stats import STATS_DIM, box_samples, query_stats
 from toolkit.model.text_encoder import TEXT_HIDDEN_DIM, TextEncoder
 from toolkit.model.transformer import CrossModalTransformer
 
@@ -64,21 +64,7 @@ def roi_pool(feature_map: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
 
     feature_map: (B, d, h, w); boxes: (B, Q, 4) normalised cxcywh -> (B, Q, d).
     """
-    b, q = boxes.shape[:2]
-    steps = (torch.arange(_ROI_GRID, dtype=boxes.dtype, device=boxes.device) + 0.5) / _ROI_GRID - 0.5
-    cx, cy, w, h = boxes.unbind(-1)
-    xs = cx[..., None] + steps * w[..., None]  # (B, Q, G)
-    ys = cy[..., None] + steps * h[..., None]
-    grid = torch.stack(
-        [
-            xs[:, :, None, :].expand(b, q, _ROI_GRID, _ROI_GRID),
-            ys[:, :, :, None].expand(b, q, _ROI_GRID, _ROI_GRID),
-        ],
-        dim=-1,
-    )
-    grid = (grid * 2 - 1).reshape(b, q * _ROI_GRID, _ROI_GRID, 2).to(feature_map.dtype)
-    sampled = F.grid_sample(feature_map, grid, mode="bilinear", align_corners=False)
-    return sampled.reshape(b, -1, q, _ROI_GRID * _ROI_GRID).mean(-1).transpose(1, 2)
+    return box_samples(feature_map, boxes, _ROI_GRID, "bilinear").mean(-1)
 
 
 def sentence_embedding(hidden: torch.Tensor, pad: torch.Tensor) -> torch.Tensor:

@@ -28,16 +28,17 @@ DEPTH_SCALE_M = 3.0
 STATS_DIM = 14
 
 
-def _samples(image: torch.Tensor, boxes: torch.Tensor, mode: str) -> torch.Tensor:
-    """(B, C, H, W) sampled on a GRID x GRID grid inside each (B, Q, 4) cxcywh box -> (B, Q, C, GRID^2)."""
+def box_samples(image: torch.Tensor, boxes: torch.Tensor, grid: int, mode: str) -> torch.Tensor:
+    """(B, C, H, W) sampled on a grid x grid lattice inside each (B, Q, 4) normalised cxcywh box,
+    in the image's dtype -> (B, Q, C, grid^2). `imdetr.roi_pool` averages these samples."""
     b, q = boxes.shape[:2]
-    steps = (torch.arange(GRID, dtype=boxes.dtype) + 0.5) / GRID - 0.5
+    steps = (torch.arange(grid, dtype=boxes.dtype, device=boxes.device) + 0.5) / grid - 0.5
     cx, cy, w, h = boxes.unbind(-1)
-    xs = (cx[..., None] + steps * w[..., None])[:, :, None, :].expand(b, q, GRID, GRID)
-    ys = (cy[..., None] + steps * h[..., None])[:, :, :, None].expand(b, q, GRID, GRID)
-    grid = (torch.stack([xs, ys], dim=-1) * 2 - 1).reshape(b, q * GRID, GRID, 2)
-    sampled = F.grid_sample(image.float(), grid.float(), mode=mode, align_corners=False)
-    return sampled.reshape(b, image.shape[1], q, GRID * GRID).transpose(1, 2)
+    xs = (cx[..., None] + steps * w[..., None])[:, :, None, :].expand(b, q, grid, grid)
+    ys = (cy[..., None] + steps * h[..., None])[:, :, :, None].expand(b, q, grid, grid)
+    lattice = (torch.stack([xs, ys], dim=-1) * 2 - 1).reshape(b, q * grid, grid, 2).to(image.dtype)
+    sampled = F.grid_sample(image, lattice, mode=mode, align_corners=False)
+    return sampled.reshape(b, image.shape[1], q, grid * grid).transpose(1, 2)
 
 
 def query_stats(rgb_half: torch.Tensor, depth_half: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -46,8 +47,8 @@ def query_stats(rgb_half: torch.Tensor, depth_half: torch.Tensor, boxes: torch.T
     rgb_half: (B, 3, h, w) pixel values 0..255; depth_half: (B, 1, h, w) metres, 0 = no reading;
     boxes: (B, Q, 4) normalised cxcywh -> (B, Q, STATS_DIM) float32.
     """
-    rgb = _samples(rgb_half, boxes, "bilinear") / 255.0  # (B, Q, 3, G^2)
-    depth = _samples(depth_half, boxes, "nearest")[:, :, 0]  # (B, Q, G^2)
+    rgb = box_samples(rgb_half.float(), boxes, GRID, "bilinear") / 255.0  # (B, Q, 3, G^2)
+    depth = box_samples(depth_half.float(), boxes, GRID, "nearest")[:, :, 0]  # (B, Q, G^2)
     valid = depth > 0
     centre = torch.zeros(GRID, GRID, dtype=torch.bool)
     centre[GRID // 4 : GRID - GRID // 4, GRID // 4 : GRID - GRID // 4] = True
@@ -64,4 +65,4 @@ def query_stats(rgb_half: torch.Tensor, depth_half: torch.Tensor, boxes: torch.T
     return torch.cat([mean, spread, share, z / DEPTH_SCALE_M, size, boxes.float()], dim=-1)
 
 
-__all__ = ["STATS_DIM", "query_stats"]
+__all__ = ["STATS_DIM", "box_samples", "query_stats"]
