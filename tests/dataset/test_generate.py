@@ -15,9 +15,11 @@ import pytest
 from tests.dataset.conftest import TINY, digest
 from toolkit.dataset.config import DatagenConfig, load_datagen_config
 from toolkit.dataset.generate import generate_dataset
+from toolkit.dataset.language_step import generator_config
 from toolkit.dataset.layout import MANIFEST
 from toolkit.errors import ConfigError, DatasetError
 from toolkit.executor import ProcessExecutor, SerialExecutor
+from toolkit.language.generator import GeneratorConfig
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -140,3 +142,10 @@ def test_the_paper_scale_config_loads() -> None:
     assert (config.scenes, config.per_scene, config.views) == (10_000, 25, 4)
     assert (config.min_objects, config.max_objects) == (1, 10)
     assert config.scenes * config.per_scene == 250_000
+
+
+def test_the_relations_training_set_is_the_cpu_recipe_with_more_relations() -> None:
+    config = load_datagen_config(REPO / "pipelines" / "imdetr_train_relations.toml")
+    assert (config.scenes, config.per_scene, config.views, config.seed) == (800, 25, 4, 0)
+    assert generator_config(config.generator).spatial_rate == 0.25
+    assert GeneratorConfig().spatial_rate == 0.1
