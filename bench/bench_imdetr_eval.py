@@ -321,6 +321,8 @@ def main() -> None:
                         "(default: from the condition and the kind of run)")
     parser.add_argument("--condition", default="without_naming")
     parser.add_argument("--precision", default="fp32", help="fp32 or bf16 (backbone under autocast)")
+    parser.add_argument("--no-relations", action="store_true",
+                        help="keep the network's box for relational phrases (toolkit.model.relations off)")
     parser.add_argument(
         "--cache-dir",
         type=Path,
@@ -331,7 +333,10 @@ def main() -> None:
     paths = args.data or [Path("data/eval")]
     model = load_checkpoint(args.checkpoint, precision=args.precision)
     # The ablation: the same network, phrases decoded without the class grammar.
-    free = IMDETR(model.model, phrase_grammar=False, precision=args.precision)
+    model.spatial_relations = not args.no_relations
+    free = IMDETR(
+        model.model, phrase_grammar=False, precision=args.precision, spatial_relations=not args.no_relations
+    )
     sets: dict[str, tuple[Dataset, list[ScoredInstruction]]] = {}
     for path in paths:
         name, dataset = open_any(path, args.cache_dir)
@@ -345,12 +350,14 @@ def main() -> None:
             records, args.condition, path=path, dataset=dataset, generated=same_scenes(path, sets)
         )
     latency = statistics.median(r.latency_ms for r in pooled)
+    relational = [r.latency_ms for r in pooled if any(p.relation for p in r.prediction.phrases)]
     paper = PAPER_TABLE1.get(args.condition, {})
     result = {
         "data": [str(p) for p in paths],
         "checkpoint": portable_path(args.checkpoint),
         "condition": args.condition,
         "precision": model.precision,
+        "spatial_relations": model.spatial_relations,
         "sets": {
             name: {"path": str(p), **set_summary(records)}
             for (name, (_, records)), p in zip(sets.items(), paths, strict=True)
@@ -360,6 +367,9 @@ def main() -> None:
         "PR_all_without_phrase_grammar": set_summary(pooled)["PR_all_without_phrase_grammar"],
         "stress": stress,
         "median_latency_ms_batch1": latency,
+        # Instructions whose box the spatial-relation step chose: they pay its re-read.
+        "median_latency_ms_batch1_relational": statistics.median(relational) if relational else None,
+        "relational_instructions": len(relational),
         "latency_note": "predict() only, proposals computed before the clock starts, one predictor "
         "called back to back (bench_imdetr_latency.py is the latency benchmark)",
         "paper_table1_percent": paper,
@@ -373,6 +383,7 @@ def main() -> None:
                 *(f"--stress {p}" for p in args.stress),
                 *([f"--condition {args.condition}"] if args.condition != "without_naming" else []),
                 *([f"--precision {args.precision}"] if args.precision != "fp32" else []),
+                *(["--no-relations"] if args.no_relations else []),
                 *([f"--checkpoint {portable_path(args.checkpoint)}"]
                   if args.checkpoint != DEFAULT_CHECKPOINT_DIR else []),
                 *([f"--name {args.name}"] if args.name else []),
@@ -413,6 +424,9 @@ def main() -> None:
         )
     if args.condition == "with_naming":
         print(f"note: {WITH_NAMING_NOTE}")
+    if relational:
+        print(f"median batch-1 latency where the spatial-relation step chose a box ({len(relational)}): "
+              f"{statistics.median(relational):.1f} ms")
     print(f"median batch-1 latency: {latency:.1f} ms -> {path}")
 
 

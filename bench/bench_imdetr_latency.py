@@ -78,12 +78,15 @@ from toolkit.model.imdetr import build_model
 from toolkit.model.precision import autocast, cpu_has_fast_bf16
 from toolkit.model.predict import IMDETR
 from toolkit.model.preprocess import check_proposals
+from toolkit.model.records import TypedPhrase
+from toolkit.model.relations import parse_relation
 from toolkit.model.runtime import torch_threads
 from toolkit.perception.proposals import propose_boxes
 from toolkit.sim.cameras import Intrinsics
 
 WIDTH, HEIGHT, N_PROPOSALS = 640, 480, 16
 TEXT = "pick up the red mug next to the bowl and put it on the blue plate"
+RELATIONAL_PHRASE = "the red mug next to the bowl"
 STAGES = ("backbone", "text_encoder", "transformer_heads", "decode")
 BLOCK_CALLS = 5
 
@@ -145,7 +148,7 @@ def _propose(rgb: np.ndarray, depth: np.ndarray) -> None:
 def _side_worker(conn: Connection, side: ProcessSide) -> None:
     """A child process with its own default predictor: times blocks of calls on request."""
     torch.manual_seed(0)
-    pred = IMDETR(build_model(IMDETRConfig()).eval(), keep_heap=side.keep_heap)
+    pred = IMDETR(build_model(IMDETRConfig()).eval(), keep_heap=side.keep_heap, spatial_relations=False)
     rgb, depth, boxes = make_frame(np.random.default_rng(0))
     for _ in range(5):
         pred.predict(rgb, depth, TEXT, boxes)
@@ -246,6 +249,21 @@ def _stage_times(
     return dict(zip(STAGES, (t_img, t_txt, t_fwd, t_dec), strict=True))
 
 
+def relation_times(pred: IMDETR, rgb: np.ndarray, depth: np.ndarray, props: np.ndarray, calls: int) -> float:
+    """Median wall seconds of the spatial-relation step's re-read of TEXT's binary relation (two
+    readings, a transformer pass each; `IMDETR.relation_coverage`), the image's and the text's
+    features computed before."""
+    start = TEXT.index(RELATIONAL_PHRASE)
+    phrase = TypedPhrase(RELATIONAL_PHRASE, start, start + len(RELATIONAL_PHRASE), "src", 1.0, None, 0.0)
+    parse = parse_relation(RELATIONAL_PHRASE)
+    assert parse is not None and parse.landmark is not None
+    with torch.inference_mode():
+        (image,), (text,) = pred.image_features([rgb], [depth]), pred.text_features([TEXT])
+        times = [_timed(lambda: pred.relation_coverage(text, phrase, parse, image, props))[0][0]
+                 for _ in range(calls)]
+    return statistics.median(times)
+
+
 def _rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
     return float((a.float() - b.float()).norm() / b.float().norm().clamp(min=1e-12))
 
@@ -280,17 +298,20 @@ def main() -> None:
     torch.manual_seed(0)
     config = IMDETRConfig()
     model = build_model(config).eval()
-    unfused = IMDETR(model, precision="fp32", stage_threads=None, trace_backbone=False)
+    # An untrained network decodes phrases at random, so whether the spatial-relation step runs
+    # would be chance: the variants leave it off and it is timed on its own (`relation_times`).
+    plain = {"spatial_relations": False}
+    unfused = IMDETR(model, precision="fp32", stage_threads=None, trace_backbone=False, **plain)
     unfused.backbone = model.backbone
     variants = {
         "fp32_unfused": unfused,
-        "fp32_serial": IMDETR(model, precision="fp32", stage_threads=None, trace_backbone=False),
-        "fp32_eager": IMDETR(model, precision="fp32", trace_backbone=False),
-        "fp32": IMDETR(model, precision="fp32"),
+        "fp32_serial": IMDETR(model, precision="fp32", stage_threads=None, trace_backbone=False, **plain),
+        "fp32_eager": IMDETR(model, precision="fp32", trace_backbone=False, **plain),
+        "fp32": IMDETR(model, precision="fp32", **plain),
     }
     if cpu_has_fast_bf16():
-        variants["bf16"] = IMDETR(model, precision="bf16")
-        variants["bf16_all"] = _AutocastEverywhere(model, precision="bf16")
+        variants["bf16"] = IMDETR(model, precision="bf16", **plain)
+        variants["bf16_all"] = _AutocastEverywhere(model, precision="bf16", **plain)
     rgb, depth, boxes = make_frame(np.random.default_rng(0))
     props = check_proposals(boxes, WIDTH, HEIGHT, config.num_queries)
     for pred in variants.values():
@@ -357,6 +378,10 @@ def main() -> None:
     result["cpu_speedup_vs_fp32_unfused"] = {
         n: round(cpu_base / v, 3) for n, v in result["median_cpu_ms"].items()
     }
+    reread = relation_times(variants["fp32"], rgb, depth, props, args.calls)
+    result["relation_reread_median_ms"] = round(reread * 1e3, 2)
+    # What an instruction with a binary relation costs: the predict call and the step's re-read.
+    result["relational_instruction_ms"] = round(result["median_ms"]["fp32"] + reread * 1e3, 2)
     blocks = max(5, args.calls // 10)
     result["heap"] = compare_processes(
         {"glibc_default": ProcessSide({}, keep_heap=False), "kept": ProcessSide({})}, blocks
@@ -379,6 +404,8 @@ def main() -> None:
             f"{result['median_minor_faults_per_call'][name]:6.0f} page faults  "
             f"stages wall {result['stage_median_ms'][name]}, cpu {result['stage_median_cpu_ms'][name]}"
         )
+    print(f"spatial-relation re-read (fp32, two readings): {result['relation_reread_median_ms']} ms; "
+          f"an instruction with a binary relation: {result['relational_instruction_ms']} ms")
     print(f"heap (fp32): {result['heap']}")
     print(f"OpenBLAS threads, numpy work between calls (fp32): {result['openblas_after_numpy_work']}")
 

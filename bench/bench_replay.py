@@ -379,7 +379,10 @@ def _replay_plain(task: Any) -> list[dict[str, Any]]:
     from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
-    imdetr, embedder = _models(task.config.imdetr_dir, task.config.matcher_dir, task.config.phrase_grammar)
+    config = task.config
+    imdetr, embedder = _models(
+        config.imdetr_dir, config.matcher_dir, config.phrase_grammar, config.spatial_relations
+    )
     with ObjectMemory(":memory:") as memory:
         matcher = FewShotMatcher(embedder, memory) if task.condition == "with_naming" else None
         system, named = System(imdetr, matcher), dict[int, bool]()

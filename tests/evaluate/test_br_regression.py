@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from toolkit.dataset.instruction_sets import materialize
@@ -18,8 +19,9 @@ from toolkit.dataset.reader import open_dataset
 from toolkit.evaluate.grounding_sets import rate_table, score_dataset
 
 GUARD = Path(__file__).resolve().parents[1] / "data" / "guard_set"
-# Measured with the shipped checkpoint: 58 of the 68 unambiguous instructions with a target
-# (85.3%; `python -m bench.bench_imdetr_eval --data tests/data/guard_set`,
+# Measured with the shipped checkpoint and the default decoding: 58 of the 68 unambiguous
+# instructions with a target (85.3%, with and without the spatial-relation step, which chooses
+# the box in 9 instructions there; `python -m bench.bench_imdetr_eval --data tests/data/guard_set`,
 # bench/results/imdetr_eval_without_naming_guard_set.json). The figure is
 # deterministic (fp32, proposals from the same rendered pixels), so only a change to the model,
 # the proposals, the rendering or the scoring moves it; the floor sits two groundings under it
@@ -46,3 +48,14 @@ def test_the_shipped_checkpoint_keeps_its_pooled_br_on_the_guard_set(guard_recor
 def test_every_seed_of_the_guard_set_is_scored(guard_records: list) -> None:
     seeds = {r.scene_id.split("-")[0] for r in guard_records}
     assert seeds == {"s1", "s2", "s3"}
+
+
+def test_boxes_the_relation_step_chose_are_query_boxes_with_their_proposal(guard_records: list) -> None:
+    chosen = [
+        (r.prediction, p) for r in guard_records for p in r.prediction.phrases if p.relation
+    ]
+    # The guard set's generated instructions narrow some references by a relation.
+    assert chosen, "the spatial-relation step chose no box on the guard set"
+    for prediction, phrase in chosen:
+        assert phrase.proposal_index is not None
+        assert any(np.allclose(phrase.box_xyxy, box) for box in prediction.boxes_xyxy)

@@ -38,7 +38,7 @@ from toolkit.evaluate.statistics import Rate, compare_paired
 if TYPE_CHECKING:
     from toolkit.executor import Backend
 
-ABLATIONS = ("naming", "views", "matcher", "scorer", "match_rule", "grammar", "checkpoint")
+ABLATIONS = ("naming", "views", "matcher", "scorer", "match_rule", "grammar", "relations", "checkpoint")
 BOTH = ("without_naming", "with_naming")
 
 
@@ -80,6 +80,11 @@ def variants(ablation: str, base: ReplayConfig, against: Path | None = None) -> 
         return [
             Variant("phrase grammar on", replace(base, phrase_grammar=True), BOTH),
             Variant("phrase grammar off", replace(base, phrase_grammar=False), BOTH),
+        ]
+    if ablation == "relations":
+        return [
+            Variant("spatial relations on", replace(base, spatial_relations=True), BOTH),
+            Variant("spatial relations off", replace(base, spatial_relations=False), BOTH),
         ]
     if ablation == "checkpoint":
         if against is None:

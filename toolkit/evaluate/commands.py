@@ -45,7 +45,7 @@ def evaluate(
         str | None,
         typer.Option(
             help="evaluate variants into one table: naming, views, matcher, scorer, match_rule, grammar, "
-            "checkpoint"
+            "relations, checkpoint"
         ),
     ] = None,
     against: Annotated[

@@ -60,7 +60,8 @@ GT_SOURCE = "sim"
 @dataclass(frozen=True)
 class ReplayConfig:
     """What is scored: checkpoint folders, views memorised per name (None: every recorded view),
-    the matcher's rule and scorer, the phrase grammar, and whether unknown outcomes are re-simulated."""
+    the matcher's rule and scorer, the phrase grammar, the spatial-relation step
+    (`toolkit.model.relations`), and whether unknown outcomes are re-simulated."""
 
     imdetr_dir: str
     matcher_dir: str
@@ -68,6 +69,7 @@ class ReplayConfig:
     match_rule: str = "most_matched"
     match_scorer: str = "svm"
     phrase_grammar: bool = True
+    spatial_relations: bool = True
     resim: bool = False
     # A review folder of `nametk annotate pull` ("": none): its labels judge the trials it covers.
     annotations_dir: str = ""
@@ -98,7 +100,10 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
-    imdetr, embedder = _models(task.config.imdetr_dir, task.config.matcher_dir, task.config.phrase_grammar)
+    config = task.config
+    imdetr, embedder = _models(
+        config.imdetr_dir, config.matcher_dir, config.phrase_grammar, config.spatial_relations
+    )
     folder = task.config.annotations_dir
     annotations = load_annotations(Path(task.run_dir), Path(folder)) if folder else {}
     with ObjectMemory(":memory:") as memory:

@@ -16,15 +16,16 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 from torch import nn
 
 from toolkit.errors import ModelError
+from toolkit.model import relations
 from toolkit.model.config import IMDETRConfig
-from toolkit.model.decode import decode_prediction, empty_text_prediction
+from toolkit.model.decode import decode_prediction, empty_text_prediction, query_coverage, tokens_within
 from toolkit.model.features import (
     ImageFeatures,
     TextFeatures,
@@ -37,7 +38,7 @@ from toolkit.model.features import (
 from toolkit.model.imdetr import IMDETRModel
 from toolkit.model.precision import resolve_precision
 from toolkit.model.preprocess import check_depth, check_rgb, checked_proposals
-from toolkit.model.records import Prediction
+from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.model.runtime import keep_freed_memory, torch_threads
 
 log = logging.getLogger(__name__)
@@ -49,6 +50,13 @@ ProposalFn = Callable[[np.ndarray, np.ndarray], "np.ndarray | Sequence[Sequence[
 
 
 TextFn = Callable[[Sequence[str]], list[TextFeatures]]
+
+
+def _without(text: TextFeatures, offset: int, left_out: tuple[int, int]) -> TextFeatures:
+    """`text` without the tokens inside characters ``offset + left_out``."""
+    start, end = offset + left_out[0], offset + left_out[1]
+    keep = [i for i, sp in enumerate(text.char_spans) if sp is None or not (sp[0] >= start and sp[1] <= end)]
+    return TextFeatures(text.hidden[keep], tuple(text.char_spans[i] for i in keep), text.truncated)
 
 
 def _in_worker(fn: TextFn, texts: Sequence[str], threads: int) -> list[TextFeatures]:
@@ -116,6 +124,12 @@ class IMDETR:
         trace_backbone: run the fp32 backbone as a frozen TorchScript graph
             (default; `RGBBackbone.traced_for_inference`: same outputs, ~1 s
             to make here); False keeps the eager module.
+        spatial_relations: resolve a phrase with a spatial relation ("the cup
+            left of the bowl", "the food on the left") by the boxes' geometry
+            (default; `toolkit.model.relations`): such a phrase costs one
+            transformer pass per reading of the text (the head, and a binary
+            relation's landmark; MiniLM is not run again). False keeps the
+            network's box.
 
     With a frozen backbone the predictor runs a BatchNorm-folded copy of it
     (`RGBBackbone.fused_for_inference`), made here: weights loaded into
@@ -132,6 +146,7 @@ class IMDETR:
         stage_threads: int | None = 1,
         keep_heap: bool = True,
         trace_backbone: bool = True,
+        spatial_relations: bool = True,
     ) -> None:
         if stage_threads is not None and stage_threads < 1:
             raise ModelError(f"stage_threads must be >= 1 or None, got {stage_threads}")
@@ -139,6 +154,7 @@ class IMDETR:
             keep_freed_memory()
         self.model = model.eval()
         self.phrase_grammar = phrase_grammar
+        self.spatial_relations = spatial_relations
         self.stage_threads = stage_threads
         self._text_worker: ThreadPoolExecutor | None = None
         self._memo: FeatureMemo | None = None
@@ -227,20 +243,59 @@ class IMDETR:
         images, text_feats = self.encode(rgbs, [t[2] for t in todo], texts)
         with torch_threads(self.stage_threads or 0):
             outputs = self.forward(images, text_feats, [t[4][0] for t in todo])
-        return [
-            decode_prediction(
-                outputs,
-                k,
-                text=texts[k],
-                char_spans=text_feats[k].char_spans,
-                image_wh=(rgbs[k].shape[1], rgbs[k].shape[0]),
-                temperature=self.config.temperature,
-                truncated=text_feats[k].truncated,
-                phrase_grammar=self.phrase_grammar,
-                query_sources=todo[k][4][1],
+            predictions = [
+                decode_prediction(
+                    outputs,
+                    k,
+                    text=texts[k],
+                    char_spans=text_feats[k].char_spans,
+                    image_wh=(rgbs[k].shape[1], rgbs[k].shape[0]),
+                    temperature=self.config.temperature,
+                    truncated=text_feats[k].truncated,
+                    phrase_grammar=self.phrase_grammar,
+                    query_sources=todo[k][4][1],
+                )
+                for k in range(len(todo))
+            ]
+        if self.spatial_relations:
+            predictions = [
+                self._resolve_relations(pred, text_feats[k], images[k], todo[k][2], todo[k][4])
+                for k, pred in enumerate(predictions)
+            ]
+        return predictions
+
+    def _resolve_relations(
+        self,
+        pred: Prediction,
+        text_feat: TextFeatures,
+        image: ImageFeatures,
+        depth_m: np.ndarray,
+        queries: tuple[np.ndarray, np.ndarray | None],
+    ) -> Prediction:
+        """`pred` with each relational phrase's box chosen by `toolkit.model.relations`."""
+        phrases = list(pred.phrases)
+        for n, phrase in enumerate(phrases):
+            parse = relations.parse_relation(phrase.text) if phrase.box_xyxy is not None else None
+            if parse is None:
+                continue
+            head_mass, landmark_mass = self.relation_coverage(text_feat, phrase, parse, image, queries[0])
+            places = relations.box_places(pred.boxes_xyxy, depth_m)
+            seen = landmark_mass is not None and float(landmark_mass.max(initial=0.0)) > 0
+            landmark = int(landmark_mass.argmax()) if seen and landmark_mass is not None else None
+            cands = relations.candidates(head_mass)
+            pick = relations.pick_candidate(parse.relation, cands, places, head_mass, landmark)
+            if pick is None:
+                continue
+            source = None if queries[1] is None else int(queries[1][pick])
+            score = min(1.0, float(head_mass[pick]))
+            phrases[n] = replace(
+                phrase,
+                box_xyxy=places[pick].box_xyxy,
+                box_score=score,
+                proposal_index=source,
+                relation=parse.relation,
             )
-            for k in range(len(todo))
-        ]
+        return replace(pred, phrases=tuple(phrases))
 
     # The stages of `predict_batch`, public for benchmarks and for callers that
     # reuse one image's features across instructions. Inputs are already checked.
@@ -302,6 +357,35 @@ class IMDETR:
             images.append(image)
             text_feats.append(known)
         return images, text_feats
+
+    def relation_coverage(
+        self,
+        text: TextFeatures,
+        phrase: TypedPhrase,
+        parse: relations.RelationParse,
+        image: ImageFeatures,
+        proposals: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Each query's coverage of the phrase's head, and of its landmark (None for a
+        superlative), each read with the rest of the phrase's tokens left out of the text the
+        transformer sees (MiniLM is not run again)."""
+        # One batch-1 pass per reading, on the stage threads: a batch of both readings, or the
+        # two passes side by side on two threads, took as long here (CLI thread settings).
+        with torch_threads(self.stage_threads or 0):
+            head = _without(text, phrase.start, parse.left_out("head"))
+            head_mass = self._coverage(head, phrase, image, proposals)
+            if parse.landmark is None:
+                return head_mass, None
+            landmark = _without(text, phrase.start, parse.left_out("landmark"))
+            return head_mass, self._coverage(landmark, phrase, image, proposals)
+
+    def _coverage(
+        self, reading: TextFeatures, phrase: TypedPhrase, image: ImageFeatures, proposals: np.ndarray
+    ) -> np.ndarray:
+        """Each query's coverage of the phrase's tokens left in `reading`."""
+        outputs = self.forward([image], [reading], [proposals])
+        coverage = query_coverage(outputs, 0, len(reading.char_spans), self.config.temperature)
+        return coverage[:, tokens_within(reading.char_spans, phrase.start, phrase.end)].sum(-1).numpy()
 
     def image_features(
         self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray]

@@ -109,6 +109,8 @@ class TypedPhrase:
         for other classes or a checkpoint without the head.
     role_score: the head's probability of that role, in [0.5, 1] (0 when
         `role` is None).
+    relation: the spatial relation that chose the box (`toolkit.model.relations`,
+        e.g. "left_of", "leftmost"), "" when the network's own box stands.
     """
 
     text: str
@@ -121,6 +123,7 @@ class TypedPhrase:
     proposal_index: int | None = None
     role: str | None = None
     role_score: float = 0.0
+    relation: str = ""
 
 
 @dataclass(frozen=True)

@@ -331,7 +331,7 @@ def _provenance(evaluation: Evaluation) -> Iterator[Table | Heading]:
     yield Table(("", ""), tuple(rows))
 
 
-_SETTINGS = ("views", "match_rule", "match_scorer", "phrase_grammar", "resim")
+_SETTINGS = ("views", "match_rule", "match_scorer", "phrase_grammar", "spatial_relations", "resim")
 
 
 def _hashes(value: object) -> str:

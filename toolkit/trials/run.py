@@ -269,14 +269,18 @@ BASELINE_MATCHER = "efficientnet-baseline"
 
 
 @functools.lru_cache(maxsize=2)
-def _models(imdetr_dir: str, matcher_dir: str, phrase_grammar: bool = True) -> tuple[IMDETR, Embedder]:
+def _models(
+    imdetr_dir: str, matcher_dir: str, phrase_grammar: bool = True, spatial_relations: bool = True
+) -> tuple[IMDETR, Embedder]:
     """The predictor and the matcher's embedder, loaded once per worker process (trials and replays
-    share this cache; the phrase grammar is part of the key, so no caller changes another's predictor)."""
+    share this cache; the decoding switches are part of the key, so no caller changes another's
+    predictor)."""
     from toolkit.matcher.checkpoint import load_embedder
     from toolkit.model.checkpoint import load_checkpoint
 
     imdetr = load_checkpoint(Path(imdetr_dir))
     imdetr.phrase_grammar = phrase_grammar
+    imdetr.spatial_relations = spatial_relations
     if matcher_dir == BASELINE_MATCHER:
         from toolkit.matcher.embedders import EfficientNetEmbedder
 
