@@ -250,16 +250,16 @@ def _stage_times(
 
 
 def relation_times(pred: IMDETR, rgb: np.ndarray, depth: np.ndarray, props: np.ndarray, calls: int) -> float:
-    """Median wall seconds of the spatial-relation step's re-read of TEXT's binary relation (two
-    readings, a transformer pass each; `IMDETR.relation_coverage`), the image's and the text's
-    features computed before."""
+    """Median wall seconds of the spatial-relation step's re-read of TEXT's binary relation (the
+    decoder run again for its two readings; `IMDETR.relation_coverage`), after the first pass."""
     start = TEXT.index(RELATIONAL_PHRASE)
     phrase = TypedPhrase(RELATIONAL_PHRASE, start, start + len(RELATIONAL_PHRASE), "src", 1.0, None, 0.0)
     parse = parse_relation(RELATIONAL_PHRASE)
     assert parse is not None and parse.landmark is not None
-    with torch.inference_mode():
+    with torch_threads(pred.stage_threads or 0), torch.inference_mode():
         (image,), (text,) = pred.image_features([rgb], [depth]), pred.text_features([TEXT])
-        times = [_timed(lambda: pred.relation_coverage(text, phrase, parse, image, props))[0][0]
+        _, reading = pred.encoded_forward([image], [text], [props])
+        times = [_timed(lambda: pred.relation_coverage(reading, text.char_spans, phrase, parse))[0][0]
                  for _ in range(calls)]
     return statistics.median(times)
 

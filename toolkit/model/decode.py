@@ -25,11 +25,13 @@ from toolkit.model.text_encoder import CharSpan
 def query_coverage(
     outputs: dict[str, torch.Tensor], i: int, n_tokens: int, temperature: float
 ) -> torch.Tensor:
-    """(Q_valid, n_tokens) coverage of each token per query: mean of soft-token and alignment probs."""
+    """(Q_valid, n_tokens) coverage of each token per query: mean of soft-token and alignment probs.
+    Tokens the outputs' ``text_pad`` hides (`IMDETRModel.decode`) get none."""
     valid = ~outputs["query_pad"][i]
     soft = outputs["pred_logits"][i, valid].float().softmax(-1)[:, :n_tokens]
     sim = outputs["proj_queries"][i, valid] @ outputs["proj_tokens"][i, :n_tokens].T / temperature
-    return (soft + sim.float().softmax(-1)) / 2
+    hidden = outputs["text_pad"][i, :n_tokens]
+    return (soft + sim.float().masked_fill(hidden[None], float("-inf")).softmax(-1)) / 2
 
 
 def tokens_within(char_spans: Sequence[CharSpan], start: int, end: int) -> list[int]:

@@ -59,6 +59,26 @@ class ModelInputs:
     rgb_half: torch.Tensor | None = None
 
 
+@dataclass(frozen=True)
+class Encoded:
+    """What `IMDETRModel.encode` made of a batch: ``memory`` (B, n_img + L, d), the image
+    tokens first, with its positions ``pos``, and the decoder's starting queries (content,
+    positions, and the proposal boxes they refine, None for learned queries)."""
+
+    memory: torch.Tensor
+    pos: torch.Tensor
+    n_img: int
+    queries: torch.Tensor
+    query_pos: torch.Tensor
+    reference: torch.Tensor | None
+
+    def row(self, k: int) -> Encoded:
+        """Sample k alone, as a batch of one."""
+        ref = None if self.reference is None else self.reference[k : k + 1]
+        return Encoded(self.memory[k : k + 1], self.pos[k : k + 1], self.n_img, self.queries[k : k + 1],
+                       self.query_pos[k : k + 1], ref)
+
+
 def roi_pool(feature_map: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     """Average of bilinear samples on a 4x4 grid inside each box.
 
@@ -153,6 +173,10 @@ class IMDETRModel(nn.Module):
         return query_stats(inputs.rgb_half, inputs.depth_half, inputs.proposals)
 
     def forward(self, inputs: ModelInputs) -> dict[str, torch.Tensor]:
+        return self.decode(inputs, self.encode(inputs))
+
+    def encode(self, inputs: ModelInputs) -> Encoded:
+        """The cross-modal encoder over image and text tokens, and the queries it starts."""
         image, h, w = self._image_tokens(inputs)
         text = self.text_encoder.resize(inputs.text_hidden.to(image.dtype))
         b, n_img = image.shape[:2]
@@ -161,9 +185,24 @@ class IMDETRModel(nn.Module):
         pad = torch.cat([torch.zeros(b, n_img, dtype=torch.bool), inputs.text_pad], dim=1)
         memory = self.transformer.encode(torch.cat([image, text], dim=1), pos, pad)
         tgt, query_pos, reference = self._queries(inputs, memory[:, :n_img], h, w)
+        return Encoded(memory, pos, n_img, tgt, query_pos, reference)
+
+    def decode(
+        self, inputs: ModelInputs, encoded: Encoded, text_pad: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        """The decoder and every head over `encoded`. ``text_pad`` (B, L), True = hidden, hides
+        text tokens from the decoder and the query heads beyond the inputs' padding (the
+        spatial-relation step reads a phrase's head alone this way); the text heads always
+        see the whole text."""
+        text_pad = inputs.text_pad if text_pad is None else text_pad
+        b, n_img = encoded.memory.shape[0], encoded.n_img
+        pad = torch.cat([torch.zeros(b, n_img, dtype=torch.bool), text_pad], dim=1)
         query_pad = inputs.query_pad
-        hs = self.transformer.decode(tgt, query_pos, query_pad, memory, pos, pad)
-        text_memory = memory[:, n_img:]
+        hs = self.transformer.decode(
+            encoded.queries, encoded.query_pos, query_pad, encoded.memory, encoded.pos, pad
+        )
+        reference = encoded.reference
+        text_memory = encoded.memory[:, n_img:]
         proj_q, proj_t = self.align(hs, text_memory)
         sentence = None
         if self.config.class_from_sentence:
@@ -174,14 +213,14 @@ class IMDETRModel(nn.Module):
             extra["role_logits"] = self.role_head(text_memory, inputs.text_hidden, inputs.text_pad)
         return {
             "pred_boxes": self.box_head(hs, reference),
-            "pred_logits": self.soft_token_head(hs, inputs.text_pad),
+            "pred_logits": self.soft_token_head(hs, text_pad),
             "proj_queries": proj_q,
             "proj_tokens": proj_t,
             "bio_logits": bio_logits,
             "class_logits": class_logits,
             "query_type_logits": self.query_type_head(hs),
             "query_pad": query_pad,
-            "text_pad": inputs.text_pad,
+            "text_pad": text_pad,
             "text_memory": text_memory,
             **extra,
         }
@@ -201,4 +240,4 @@ def build_model(config: IMDETRConfig) -> IMDETRModel:
     return IMDETRModel(config)
 
 
-__all__ = ["IMDETRModel", "ModelInputs", "RGBBackbone", "build_model", "roi_pool"]
+__all__ = ["Encoded", "IMDETRModel", "ModelInputs", "RGBBackbone", "build_model", "roi_pool"]

@@ -16,7 +16,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import torch
@@ -35,11 +35,12 @@ from toolkit.model.features import (
     image_key,
     learned_query_inputs,
 )
-from toolkit.model.imdetr import IMDETRModel
+from toolkit.model.imdetr import Encoded, IMDETRModel, ModelInputs
 from toolkit.model.precision import resolve_precision
 from toolkit.model.preprocess import check_depth, check_rgb, checked_proposals
 from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.model.runtime import keep_freed_memory, torch_threads
+from toolkit.model.text_encoder import CharSpan
 
 log = logging.getLogger(__name__)
 
@@ -52,11 +53,14 @@ ProposalFn = Callable[[np.ndarray, np.ndarray], "np.ndarray | Sequence[Sequence[
 TextFn = Callable[[Sequence[str]], list[TextFeatures]]
 
 
-def _without(text: TextFeatures, offset: int, left_out: tuple[int, int]) -> TextFeatures:
-    """`text` without the tokens inside characters ``offset + left_out``."""
-    start, end = offset + left_out[0], offset + left_out[1]
-    keep = [i for i, sp in enumerate(text.char_spans) if sp is None or not (sp[0] >= start and sp[1] <= end)]
-    return TextFeatures(text.hidden[keep], tuple(text.char_spans[i] for i in keep), text.truncated)
+# A batch of one and its encoder output (`IMDETR.encoded_forward`): what the relation step reads.
+Reading = tuple[ModelInputs, Encoded]
+
+
+def _row(inputs: ModelInputs, k: int) -> ModelInputs:
+    """Sample k of a batch, as a batch of one."""
+    values = {f.name: getattr(inputs, f.name) for f in fields(inputs)}
+    return replace(inputs, **{name: v[k : k + 1] for name, v in values.items() if v is not None})
 
 
 def _in_worker(fn: TextFn, texts: Sequence[str], threads: int) -> list[TextFeatures]:
@@ -126,9 +130,9 @@ class IMDETR:
             to make here); False keeps the eager module.
         spatial_relations: resolve a phrase with a spatial relation ("the cup
             left of the bowl", "the food on the left") by the boxes' geometry
-            (default; `toolkit.model.relations`): such a phrase costs one
-            transformer pass per reading of the text (the head, and a binary
-            relation's landmark; MiniLM is not run again). False keeps the
+            (default; `toolkit.model.relations`): such a phrase costs the
+            decoder once more per reading (the head, and a binary relation's
+            landmark; the encoder's output is reused). False keeps the
             network's box.
 
     With a frozen backbone the predictor runs a BatchNorm-folded copy of it
@@ -242,7 +246,7 @@ class IMDETR:
         texts = [t[3] for t in todo]
         images, text_feats = self.encode(rgbs, [t[2] for t in todo], texts)
         with torch_threads(self.stage_threads or 0):
-            outputs = self.forward(images, text_feats, [t[4][0] for t in todo])
+            outputs, (inputs, encoded) = self.encoded_forward(images, text_feats, [t[4][0] for t in todo])
             predictions = [
                 decode_prediction(
                     outputs,
@@ -257,20 +261,23 @@ class IMDETR:
                 )
                 for k in range(len(todo))
             ]
-        if self.spatial_relations:
-            predictions = [
-                self._resolve_relations(pred, text_feats[k], images[k], todo[k][2], todo[k][4])
-                for k, pred in enumerate(predictions)
-            ]
+            if self.spatial_relations:
+                predictions = [
+                    self._resolve_relations(
+                        pred, (_row(inputs, k), encoded.row(k)), text_feats[k].char_spans, todo[k][2],
+                        todo[k][4][1],
+                    )
+                    for k, pred in enumerate(predictions)
+                ]
         return predictions
 
     def _resolve_relations(
         self,
         pred: Prediction,
-        text_feat: TextFeatures,
-        image: ImageFeatures,
+        reading: Reading,
+        char_spans: Sequence[CharSpan],
         depth_m: np.ndarray,
-        queries: tuple[np.ndarray, np.ndarray | None],
+        query_sources: np.ndarray | None,
     ) -> Prediction:
         """`pred` with each relational phrase's box chosen by `toolkit.model.relations`."""
         phrases = list(pred.phrases)
@@ -278,7 +285,7 @@ class IMDETR:
             parse = relations.parse_relation(phrase.text) if phrase.box_xyxy is not None else None
             if parse is None:
                 continue
-            head_mass, landmark_mass = self.relation_coverage(text_feat, phrase, parse, image, queries[0])
+            head_mass, landmark_mass = self.relation_coverage(reading, char_spans, phrase, parse)
             places = relations.box_places(pred.boxes_xyxy, depth_m)
             seen = landmark_mass is not None and float(landmark_mass.max(initial=0.0)) > 0
             landmark = int(landmark_mass.argmax()) if seen and landmark_mass is not None else None
@@ -286,7 +293,7 @@ class IMDETR:
             pick = relations.pick_candidate(parse.relation, cands, places, head_mass, landmark)
             if pick is None:
                 continue
-            source = None if queries[1] is None else int(queries[1][pick])
+            source = None if query_sources is None else int(query_sources[pick])
             score = min(1.0, float(head_mass[pick]))
             phrases[n] = replace(
                 phrase,
@@ -360,32 +367,27 @@ class IMDETR:
 
     def relation_coverage(
         self,
-        text: TextFeatures,
+        reading: Reading,
+        char_spans: Sequence[CharSpan],
         phrase: TypedPhrase,
         parse: relations.RelationParse,
-        image: ImageFeatures,
-        proposals: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Each query's coverage of the phrase's head, and of its landmark (None for a
-        superlative), each read with the rest of the phrase's tokens left out of the text the
-        transformer sees (MiniLM is not run again)."""
-        # One batch-1 pass per reading, on the stage threads: a batch of both readings, or the
-        # two passes side by side on two threads, took as long here (CLI thread settings).
-        with torch_threads(self.stage_threads or 0):
-            head = _without(text, phrase.start, parse.left_out("head"))
-            head_mass = self._coverage(head, phrase, image, proposals)
-            if parse.landmark is None:
-                return head_mass, None
-            landmark = _without(text, phrase.start, parse.left_out("landmark"))
-            return head_mass, self._coverage(landmark, phrase, image, proposals)
-
-    def _coverage(
-        self, reading: TextFeatures, phrase: TypedPhrase, image: ImageFeatures, proposals: np.ndarray
-    ) -> np.ndarray:
-        """Each query's coverage of the phrase's tokens left in `reading`."""
-        outputs = self.forward([image], [reading], [proposals])
-        coverage = query_coverage(outputs, 0, len(reading.char_spans), self.config.temperature)
-        return coverage[:, tokens_within(reading.char_spans, phrase.start, phrase.end)].sum(-1).numpy()
+        superlative): the decoder run again over one sample's encoder output (`reading`, a batch
+        of one) with the rest of the phrase's tokens hidden from it. The encoder is not run
+        again: its output already holds every token, and only what the queries read changes."""
+        inputs, encoded = reading
+        masses = []
+        for part in ("head",) if parse.landmark is None else ("head", "landmark"):
+            start, end = (phrase.start + offset for offset in parse.left_out(part))
+            hidden = tokens_within(char_spans, start, end)
+            text_pad = inputs.text_pad.clone()
+            text_pad[0, hidden] = True
+            outputs = self.model.decode(inputs, encoded, text_pad)
+            coverage = query_coverage(outputs, 0, len(char_spans), self.config.temperature)
+            kept = [i for i in tokens_within(char_spans, phrase.start, phrase.end) if i not in hidden]
+            masses.append(coverage[:, kept].sum(-1).numpy())
+        return masses[0], (masses[1] if len(masses) > 1 else None)
 
     def image_features(
         self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray]
@@ -406,8 +408,17 @@ class IMDETR:
         proposals: Sequence[np.ndarray],
     ) -> dict[str, torch.Tensor]:
         """Transformer and heads (fp32); proposals per image (N_i, 4) normalised cxcywh (see `collate`)."""
+        return self.encoded_forward(images, texts, proposals)[0]
+
+    def encoded_forward(
+        self,
+        images: Sequence[ImageFeatures],
+        texts: Sequence[TextFeatures],
+        proposals: Sequence[np.ndarray],
+    ) -> tuple[dict[str, torch.Tensor], Reading]:
+        """`forward`'s outputs, and its batch and encoder output, for `relation_coverage`."""
         inputs = collate(images, texts, proposals, self.config.num_queries)
         if self.config.query_mode == "learned":
             inputs = learned_query_inputs(inputs, self.config.num_queries)
-        outputs: dict[str, torch.Tensor] = self.model(inputs)
-        return outputs
+        encoded = self.model.encode(inputs)
+        return self.model.decode(inputs, encoded), (inputs, encoded)

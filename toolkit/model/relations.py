@@ -11,14 +11,15 @@ predictor can read off its own inputs, so this step does that part:
    say it, not from the generator's templates, and splits the phrase into
    the head ("the food") and, for a binary relation, the landmark ("the
    bunny").
-2. The predictor reads the instruction again with only the head left of
-   the phrase ("Pop the food onto the tray": the cue and the landmark's
-   tokens left out of what the transformer sees), and, for a binary
-   relation, with only the landmark left. The queries that cover the head
-   nearly as well as the best one (`CANDIDATE_SHARE`) are the candidates;
-   the one that covers the landmark best is the landmark. (Read in the
-   whole phrase, the head's tokens carry the relation and the network's
-   guess with them; read alone, they say which objects are of the kind.)
+2. The predictor runs its decoder again over the encoder's output with
+   only the head left of the phrase ("Pop the food onto the tray": the
+   cue's and the landmark's tokens hidden from the queries), and, for a
+   binary relation, with only the landmark left. The queries that cover
+   the head nearly as well as the best one (`CANDIDATE_SHARE`) are the
+   candidates; the one that covers the landmark best is the landmark.
+   (Read with the whole phrase, the queries take the relation and the
+   network's guess with them; read with the head alone, they say which
+   objects are of the kind.)
 3. `pick_candidate` applies the relation to the candidates' places: the
    box centre's column for left and right (the viewer's left is the
    image's left) and the box's near depth from the depth image for front
