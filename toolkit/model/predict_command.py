@@ -38,9 +38,10 @@ def summary_lines(prediction: Prediction, proposals_xyxy: np.ndarray) -> list[st
     lines = [f"{top} ({prediction.class_probs[top]:.2f}; {others})"]
     for p in prediction.phrases:
         box = "no box" if p.box_xyxy is None else "box (" + ", ".join(f"{v:.0f}" for v in p.box_xyxy) + ")"
+        chosen = f"  (chosen by the relation {p.relation})" if p.relation else ""
         lines.append(
             f"  {p.entity_type:<18} {p.text!r} [{p.start}, {p.end})  score {p.score:.2f}  "
-            f"{box}  box score {p.box_score:.2f}"
+            f"{box}  box score {p.box_score:.2f}{chosen}"
         )
     lines.append(f"{len(proposals_xyxy)} RGB-D proposals")
     return lines

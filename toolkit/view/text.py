@@ -46,8 +46,8 @@ def prediction_markdown(d: dict[str, Any], view: str) -> str:
         "",
         " · ".join(f"{name} {float(p):.2f}" for name, p in sorted(probs.items(), key=lambda kv: -kv[1])),
         "",
-        "| type | phrase | span | score | box xyxy | box score | proposal |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| type | phrase | span | score | box xyxy | box score | proposal | box chosen by |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for p in d.get("phrases", []):
         box = p.get("box_xyxy")
@@ -61,6 +61,8 @@ def prediction_markdown(d: dict[str, Any], view: str) -> str:
             box_text,
             "" if box_score is None else f"{float(box_score):.2f}",
             p.get("proposal_index", ""),
+            # Recordings made before the spatial-relation step have no "relation".
+            f"relation {p['relation']}" if p.get("relation") else "the network",
         ]
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     if d.get("truncated"):
