@@ -27,6 +27,7 @@ def test_a_prediction_lists_every_phrase_with_or_without_a_box() -> None:
                     "box_xyxy": [1.0, 2.0, 30.0, 40.0],
                     "box_score": 0.5,
                     "proposal_index": 2,
+                    "relation": "left_of",
                 },
                 {
                     "text": "Corasonic",
@@ -42,7 +43,9 @@ def test_a_prediction_lists_every_phrase_with_or_without_a_box() -> None:
     )
     assert "I-MDETR on front (attempt 1): **pick-and-place**" in markdown
     assert "pick-and-place 0.90 · naming-object 0.10" in markdown, "most probable first"
-    assert "| src | the mug | [4, 11) | 0.93 | (1, 2, 30, 40) | 0.50 | 2 |" in markdown
+    assert "| src | the mug | [4, 11) | 0.93 | (1, 2, 30, 40) | 0.50 | 2 | relation left_of |" in markdown
+    # A phrase without "relation" (the network's box, or a recording from before the step).
+    assert "| name | Corasonic | [0, 9) | 0.80 | none |  |  | the network |" in markdown
     assert "| name | Corasonic | [0, 9) | 0.80 | none |  |  |" in markdown
 
 
