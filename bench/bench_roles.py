@@ -41,6 +41,7 @@ from toolkit.evaluate.statistics import Rate
 from toolkit.language.records import Instruction
 from toolkit.model.roles import annotated_roles, destination_first
 from toolkit.progress import progress_bar
+from toolkit.trials.run import portable_path
 
 HELD_OUT_DST_FIRST = "eval"
 TRAINING_DST_FIRST = "train"
@@ -189,7 +190,7 @@ def main() -> None:
     evals = rows["eval_set"]
     result: dict[str, Any] = {
         "data": str(args.data),
-        "checkpoint": str(ckpt),
+        "checkpoint": portable_path(ckpt),
         "target": ">= 0.99 name role accuracy and roles right on the with-naming eval set",
         "eval_set": summarise(evals),
         "eval_set_two_names": summarise([r for r in evals if r["two_names"]]),
