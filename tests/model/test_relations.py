@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from toolkit.model.relations import (
+    best_query,
     box_places,
     candidates,
     parse_relation,
@@ -60,6 +61,12 @@ def test_candidates_are_the_queries_near_the_best_coverage() -> None:
     assert candidates(np.array([0.9, 0.7, 0.5, 0.0])) == [0, 1]
     assert candidates(np.zeros(3)) == []
     assert candidates(np.zeros(0)) == []
+
+
+def test_the_landmark_is_the_best_covering_query_if_any_covers_it() -> None:
+    assert best_query(np.array([0.1, 0.6, 0.3])) == 1
+    assert best_query(np.zeros(3)) is None
+    assert best_query(np.zeros(0)) is None
 
 
 def _scene() -> tuple[list, np.ndarray]:

@@ -34,10 +34,6 @@ def query_coverage(
     return (soft + sim.float().masked_fill(hidden[None], float("-inf")).softmax(-1)) / 2
 
 
-def tokens_within(char_spans: Sequence[CharSpan], start: int, end: int) -> list[int]:
-    """Indices of the tokens lying inside characters ``[start, end)`` of the text."""
-    return [i for i, sp in enumerate(char_spans) if sp is not None and sp[0] >= start and sp[1] <= end]
-
 
 def ground_tokens(coverage: torch.Tensor, token_idx: Sequence[int]) -> tuple[int, float]:
     """Best query for a set of tokens and its score; (-1, 0.0) without queries or tokens."""

@@ -7,7 +7,8 @@ takes their outputs as a `ModelInputs`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
+from typing import TypeVar
 
 import torch
 from torch import nn
@@ -72,11 +73,15 @@ class Encoded:
     query_pos: torch.Tensor
     reference: torch.Tensor | None
 
-    def row(self, k: int) -> Encoded:
-        """Sample k alone, as a batch of one."""
-        ref = None if self.reference is None else self.reference[k : k + 1]
-        return Encoded(self.memory[k : k + 1], self.pos[k : k + 1], self.n_img, self.queries[k : k + 1],
-                       self.query_pos[k : k + 1], ref)
+
+Batch = TypeVar("Batch", ModelInputs, Encoded)
+
+
+def batch_row(batch: Batch, k: int) -> Batch:
+    """Sample k of a `ModelInputs` or an `Encoded`, as a batch of one (other fields kept)."""
+    rows = {f.name: getattr(batch, f.name)[k : k + 1] for f in fields(batch)
+            if isinstance(getattr(batch, f.name), torch.Tensor)}
+    return replace(batch, **rows)
 
 
 def roi_pool(feature_map: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -240,4 +245,4 @@ def build_model(config: IMDETRConfig) -> IMDETRModel:
     return IMDETRModel(config)
 
 
-__all__ = ["Encoded", "IMDETRModel", "ModelInputs", "RGBBackbone", "build_model", "roi_pool"]
+__all__ = ["Encoded", "IMDETRModel", "ModelInputs", "RGBBackbone", "batch_row", "build_model", "roi_pool"]

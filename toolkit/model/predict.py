@@ -16,7 +16,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -25,7 +25,7 @@ from torch import nn
 from toolkit.errors import ModelError
 from toolkit.model import relations
 from toolkit.model.config import IMDETRConfig
-from toolkit.model.decode import decode_prediction, empty_text_prediction, query_coverage, tokens_within
+from toolkit.model.decode import decode_prediction, empty_text_prediction, query_coverage
 from toolkit.model.features import (
     ImageFeatures,
     TextFeatures,
@@ -35,11 +35,12 @@ from toolkit.model.features import (
     image_key,
     learned_query_inputs,
 )
-from toolkit.model.imdetr import Encoded, IMDETRModel, ModelInputs
+from toolkit.model.imdetr import Encoded, IMDETRModel, ModelInputs, batch_row
 from toolkit.model.precision import resolve_precision
 from toolkit.model.preprocess import check_depth, check_rgb, checked_proposals
 from toolkit.model.records import Prediction, TypedPhrase
 from toolkit.model.runtime import keep_freed_memory, torch_threads
+from toolkit.model.spans import token_indices
 from toolkit.model.text_encoder import CharSpan
 
 log = logging.getLogger(__name__)
@@ -55,12 +56,6 @@ TextFn = Callable[[Sequence[str]], list[TextFeatures]]
 
 # A batch of one and its encoder output (`IMDETR.encoded_forward`): what the relation step reads.
 Reading = tuple[ModelInputs, Encoded]
-
-
-def _row(inputs: ModelInputs, k: int) -> ModelInputs:
-    """Sample k of a batch, as a batch of one."""
-    values = {f.name: getattr(inputs, f.name) for f in fields(inputs)}
-    return replace(inputs, **{name: v[k : k + 1] for name, v in values.items() if v is not None})
 
 
 def _in_worker(fn: TextFn, texts: Sequence[str], threads: int) -> list[TextFeatures]:
@@ -264,8 +259,8 @@ class IMDETR:
             if self.spatial_relations:
                 predictions = [
                     self._resolve_relations(
-                        pred, (_row(inputs, k), encoded.row(k)), text_feats[k].char_spans, todo[k][2],
-                        todo[k][4][1],
+                        pred, (batch_row(inputs, k), batch_row(encoded, k)), text_feats[k].char_spans,
+                        todo[k][2], todo[k][4][1],
                     )
                     for k, pred in enumerate(predictions)
                 ]
@@ -281,14 +276,15 @@ class IMDETR:
     ) -> Prediction:
         """`pred` with each relational phrase's box chosen by `toolkit.model.relations`."""
         phrases = list(pred.phrases)
+        places: list[relations.Place] | None = None  # read from depth once, when a phrase needs them
         for n, phrase in enumerate(phrases):
             parse = relations.parse_relation(phrase.text) if phrase.box_xyxy is not None else None
             if parse is None:
                 continue
             head_mass, landmark_mass = self.relation_coverage(reading, char_spans, phrase, parse)
-            places = relations.box_places(pred.boxes_xyxy, depth_m)
-            seen = landmark_mass is not None and float(landmark_mass.max(initial=0.0)) > 0
-            landmark = int(landmark_mass.argmax()) if seen and landmark_mass is not None else None
+            if places is None:
+                places = relations.box_places(pred.boxes_xyxy, depth_m)
+            landmark = None if landmark_mass is None else relations.best_query(landmark_mass)
             cands = relations.candidates(head_mass)
             pick = relations.pick_candidate(parse.relation, cands, places, head_mass, landmark)
             if pick is None:
@@ -380,12 +376,12 @@ class IMDETR:
         masses = []
         for part in ("head",) if parse.landmark is None else ("head", "landmark"):
             start, end = (phrase.start + offset for offset in parse.left_out(part))
-            hidden = tokens_within(char_spans, start, end)
+            hidden = token_indices(char_spans, start, end)
             text_pad = inputs.text_pad.clone()
             text_pad[0, hidden] = True
             outputs = self.model.decode(inputs, encoded, text_pad)
             coverage = query_coverage(outputs, 0, len(char_spans), self.config.temperature)
-            kept = [i for i in tokens_within(char_spans, phrase.start, phrase.end) if i not in hidden]
+            kept = [i for i in token_indices(char_spans, phrase.start, phrase.end) if i not in hidden]
             masses.append(coverage[:, kept].sum(-1).numpy())
         return masses[0], (masses[1] if len(masses) > 1 else None)
 

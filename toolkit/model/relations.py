@@ -147,6 +147,11 @@ def box_places(boxes_xyxy: np.ndarray, depth_m: np.ndarray) -> list[Place]:
     return places
 
 
+def best_query(mass: np.ndarray) -> int | None:
+    """The query covering a part best (the landmark), None when no query covers it at all."""
+    return int(mass.argmax()) if mass.size and float(mass.max()) > 0 else None
+
+
 def candidates(head_mass: np.ndarray) -> list[int]:
     """Queries covering the head at least `CANDIDATE_SHARE` of the best one's coverage."""
     if head_mass.size == 0 or float(head_mass.max()) <= 0:
