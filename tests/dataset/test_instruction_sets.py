@@ -15,9 +15,10 @@ from toolkit.dataset.reader import open_dataset
 from toolkit.errors import DatasetError
 from toolkit.language.compose import _POLITE_PREFIXES, _POLITE_SUFFIXES
 from toolkit.language.names import NameBank
-from toolkit.language.templates import default_templates
+from toolkit.language.templates import TemplateSet, default_templates, load_templates
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "tests" / "data"
 STRESS = DATA / "stress_set"
 FAMILIES = {
     "command",
@@ -87,8 +88,17 @@ def test_the_stress_set_covers_every_family_and_every_script_of_the_name_bank() 
             assert r["text"][s["start"] : s["end"]].strip() == r["text"][s["start"] : s["end"]]
 
 
+def _training_templates() -> TemplateSet:
+    """The shipped templates and every extra phrasing file a pipeline can train on."""
+    templates = default_templates()
+    for path in sorted((ROOT / "pipelines").glob("*_templates.toml")):
+        templates = templates.joined(load_templates(path))
+    return templates
+
+
 def test_no_stress_instruction_is_a_generator_template_filled_with_its_own_phrases() -> None:
-    templates = default_templates().templates
+    templates = _training_templates().templates
+    assert any(t.id.startswith("tx-") for t in templates)  # pipelines/text_heads_templates.toml
     matches = []
     for r in _rows():
         spans: dict[str, list[str]] = {}

@@ -208,3 +208,35 @@ def test_a_view_without_a_fitting_destination(make_scene, catalog, names) -> Non
         generator.pick_and_place(scene, np.random.default_rng(0), stress=False)
     # Not forced: what the view allows, marked as such.
     assert generator.pick_and_place(scene, np.random.default_rng(0)).placement == "awkward"
+
+
+def test_extra_templates_join_the_shipped_ones(mixed_scene: SceneContext, catalog, names, tmp_path) -> None:
+    extra = tmp_path / "extra.toml"
+    extra.write_text(
+        '[[group]]\nclass = "pick-and-place"\nsplit = "train"\nstyle = "statement"\n'
+        'templates = [["xx-001", "{src} >> {dst}"]]\n',
+        encoding="utf-8",
+    )
+    config = GeneratorConfig(extra_templates=str(extra))
+    assert len(config.templates()) == len(default_templates()) + 1
+    rng = np.random.default_rng(0)
+    used = [i for i in InstructionGenerator(catalog, config, names=names).generate(mixed_scene, rng, 400)
+            if i.template_id == "xx-001"]
+    # One pick-and-place template among the training split's: used, spans and all.
+    assert used and all(" >> " in i.text for i in used)
+    assert all({s.entity_type for s in i.spans} <= {"src", "dst", "name"} for i in used)
+    shipped = _generator(catalog, names).generate(mixed_scene, np.random.default_rng(0), 400)
+    assert not any(i.template_id == "xx-001" for i in shipped)
+
+
+def test_extra_templates_that_are_missing_or_clash_are_refused(tmp_path) -> None:
+    with pytest.raises(ConfigError, match=r"extra_templates: cannot read templates .*nowhere\.toml"):
+        GeneratorConfig(extra_templates=str(tmp_path / "nowhere.toml"))
+    clash = tmp_path / "clash.toml"
+    clash.write_text(
+        '[[group]]\nclass = "pick-and-place"\nsplit = "train"\nstyle = "statement"\n'
+        'templates = [["pp-001", "{src} >> {dst}"]]\n',
+        encoding="utf-8",
+    )
+    with pytest.raises(ConfigError, match="pp-001 are in both template sets"):
+        GeneratorConfig(extra_templates=str(clash))

@@ -15,17 +15,14 @@ from toolkit.model.imdetr import build_model
 from toolkit.model.predict import IMDETR
 from toolkit.model.records import GroundingSample
 from toolkit.model.roles import (
-    RoleSequence,
-    RoleTrainConfig,
     annotated_roles,
     destination_first,
     fit_head,
-    load_sequences,
     phrase_role,
     role_accuracy,
-    save_sequences,
     with_role_head,
 )
+from toolkit.model.text_features import HeadFitConfig, TextSequence, load_sequences, save_sequences
 
 
 @pytest.fixture
@@ -63,7 +60,7 @@ def test_a_phrase_takes_the_mean_of_its_tokens_logits() -> None:
     assert phrase_role(logits, []) == (None, 0.0)
 
 
-def _sequences(rng: np.random.Generator, n: int, d: int) -> list[RoleSequence]:
+def _sequences(rng: np.random.Generator, n: int, d: int) -> list[TextSequence]:
     """Two-name instructions whose roles are written in the word after each name, not in the order:
     token 2 is the first name, token 3 says "to" (+1) when a dst follows or "needs" (-1) when the
     first name is the dst; the second name is token 4."""
@@ -75,7 +72,8 @@ def _sequences(rng: np.random.Generator, n: int, d: int) -> list[RoleSequence]:
         memory[3, 0] = -3.0 if dst_first else 3.0
         first, second = (1, 0) if dst_first else (0, 1)
         phrases = (((2,), first, "name"), ((4,), second, "name"))
-        out.append(RoleSequence(memory, hidden, phrases, dst_first, f"s{k}", f"i{k}"))
+        bio = (-100, 0, 3, 0, 5, -100)
+        out.append(TextSequence(memory, hidden, phrases, dst_first, f"s{k}", f"i{k}", 0, bio))
     return out
 
 
@@ -85,7 +83,7 @@ def test_fitting_learns_a_role_written_in_the_words_around_it(tiny_config: IMDET
     rng = np.random.default_rng(0)
     train, held = _sequences(rng, 120, tiny_config.d_model), _sequences(rng, 60, tiny_config.d_model)
     before = role_accuracy(model.role_head, held)["names"]["rate"]
-    history = fit_head(model.role_head, train, RoleTrainConfig(epochs=20, batch_size=16), seed=0)
+    history = fit_head(model.role_head, train, HeadFitConfig(epochs=20, batch_size=16), seed=0)
     after = role_accuracy(model.role_head, held)
     assert history[-1]["loss"] < history[0]["loss"]
     assert after["names"]["rate"] >= 0.95 and after["names_destination_first"]["n"] == 40

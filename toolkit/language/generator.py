@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +28,13 @@ from toolkit.language.negatives import NegativeMaker
 from toolkit.language.records import AMBIGUITY_LABELS, Instruction
 from toolkit.language.references import Reference, choose_reference
 from toolkit.language.rename import rename
-from toolkit.language.templates import SELECTABLE_SPLITS, Template, TemplateSet, default_templates
+from toolkit.language.templates import (
+    SELECTABLE_SPLITS,
+    Template,
+    TemplateSet,
+    default_templates,
+    load_templates,
+)
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.support import SupportTable
 
@@ -50,7 +57,9 @@ class GeneratorConfig:
     spatial relation by choice; `overspecify_rate`: share that use one detail
     level more than needed; `stress_share`: share of pick-and-place
     instructions whose destination the source does not fit (where the view
-    has one; `placement = "awkward"`).
+    has one; `placement = "awkward"`). `extra_templates`: a TOML file of more
+    templates, in the shipped `templates.toml`'s format, that join the shipped
+    ones (relative to the working directory; "" for none).
     """
 
     split: str = "train"
@@ -63,6 +72,7 @@ class GeneratorConfig:
     overspecify_rate: float = 0.15
     stress_share: float = STRESS_SHARE
     style: SurfaceStyle = dataclasses.field(default_factory=SurfaceStyle)
+    extra_templates: str = ""
 
     def __post_init__(self) -> None:
         if self.split not in SELECTABLE_SPLITS:
@@ -76,10 +86,22 @@ class GeneratorConfig:
         for key, value in rates.items():
             if not 0.0 <= float(value) <= 1.0:
                 raise ConfigError(f"generator {key} must be in [0, 1], got {value}")
+        if self.extra_templates:
+            try:
+                self.templates()
+            except LanguageError as exc:
+                raise ConfigError(f"generator extra_templates: {exc}") from exc
         if self.naming_rate + self.negative_rate > 1.0:
             raise ConfigError(
                 f"naming_rate + negative_rate must be <= 1, got {self.naming_rate + self.negative_rate}"
             )
+
+    def templates(self) -> TemplateSet:
+        """The shipped templates, joined by `extra_templates` when set."""
+        shipped = default_templates()
+        if not self.extra_templates:
+            return shipped
+        return shipped.joined(load_templates(Path(self.extra_templates)))
 
 
 class InstructionGenerator:
@@ -96,7 +118,7 @@ class InstructionGenerator:
         self.catalog = catalog
         self.config = config
         self.names = names
-        self.templates = templates or default_templates()
+        self.templates = templates or config.templates()
         self.supports = SupportTable.of(catalog)
         self._negatives = NegativeMaker(
             catalog, self.supports, self.templates, config.split, config.style, self._reference

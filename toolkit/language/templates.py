@@ -94,6 +94,13 @@ class TemplateSet:
             raise LanguageError(f"no {instruction_class!r} templates (kind {kind!r}) in split {split!r}")
         return found
 
+    def joined(self, other: TemplateSet) -> TemplateSet:
+        """This set and `other`'s templates; LanguageError when an id is in both."""
+        clash = sorted({t.id for t in self.templates} & {t.id for t in other.templates})
+        if clash:
+            raise LanguageError(f"template id(s) {', '.join(clash)} are in both template sets")
+        return TemplateSet(templates=self.templates + other.templates)
+
     def counts(self) -> dict[str, dict[str, int]]:
         """Number of templates per class and split."""
         out: dict[str, dict[str, int]] = {c: dict.fromkeys(SPLITS, 0) for c in INSTRUCTION_CLASSES}

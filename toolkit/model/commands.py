@@ -1,4 +1,4 @@
-"""CLI command ``nametk train imdetr`` (registered by the CLI module)."""
+"""CLI commands ``nametk train imdetr``, ``roles`` and ``text-heads`` (registered by the CLI module)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,14 @@ import typer
 from toolkit.errors import NametkError
 
 log = logging.getLogger(__name__)
+
+# Options of the commands that fit a head on the frozen network (roles, text-heads).
+OutCheckpoint = Annotated[Path, typer.Option("--out", help="output checkpoint folder (config.json, weights)")]
+FeaturesCache = Annotated[
+    Path | None,
+    typer.Option(help="keep the frozen network's features here (reused when present: same data)"),
+]
+Progress = Annotated[bool, typer.Option(help="show a progress bar")]
 
 
 def imdetr(
@@ -74,18 +82,15 @@ def roles(
         Path,
         typer.Option("--data", help="dataset folder with named pick-and-place", exists=True, file_okay=False),
     ],
-    out: Annotated[Path, typer.Option("--out", help="output checkpoint folder (config.json, weights)")],
+    out: OutCheckpoint,
     checkpoint: Annotated[
         Path | None,
         typer.Option(help="I-MDETR checkpoint to add the role head to (default: the shipped one)"),
     ] = None,
     epochs: Annotated[int, typer.Option(min=1, help="epochs over the cached phrases")] = 60,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
-    features_cache: Annotated[
-        Path | None,
-        typer.Option(help="keep the frozen network's features here (reused when present: same data)"),
-    ] = None,
-    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+    features_cache: FeaturesCache = None,
+    progress: Progress = True,
 ) -> None:
     """Train I-MDETR's role head (src or dst of every phrase, names too) with the rest frozen.
 
@@ -98,13 +103,14 @@ def roles(
         nametk train roles --data data/roles --out runs/roles --seed 0
     """
     from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR
-    from toolkit.model.roles import RoleTrainConfig, train_roles
+    from toolkit.model.roles import train_roles
+    from toolkit.model.text_features import HeadFitConfig
 
     record = train_roles(
         checkpoint or DEFAULT_CHECKPOINT_DIR,
         data,
         out,
-        config=RoleTrainConfig(epochs=epochs),
+        config=HeadFitConfig(epochs=epochs),
         seed=seed,
         progress=progress,
         features_cache=features_cache,
@@ -115,4 +121,53 @@ def roles(
         f"role accuracy on validation: {val.get('all', {}).get('rate', float('nan')):.1%} of "
         f"{val.get('all', {}).get('n', 0)} phrases, names {names.get('rate', float('nan')):.1%} of "
         f"{names.get('n', 0)} -> {out}"
+    )
+
+
+def text_heads(
+    data: Annotated[
+        Path,
+        typer.Option("--data", help="dataset folder phrased as the heads should read", exists=True,
+                     file_okay=False),
+    ],
+    out: OutCheckpoint,
+    checkpoint: Annotated[
+        Path | None,
+        typer.Option(help="I-MDETR checkpoint whose text heads to fit again (default: the shipped one)"),
+    ] = None,
+    epochs: Annotated[int, typer.Option(min=1, help="epochs over the cached instructions")] = 6,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    features_cache: FeaturesCache = None,
+    progress: Progress = True,
+) -> None:
+    """Fit I-MDETR's text heads (instruction class, phrase tags) again with the rest frozen.
+
+    Teaches the checkpoint new phrasings without training the network: it runs once over the
+    data's instructions (in eval mode, on RGB-D proposals), and only the text heads, from their
+    trained weights, are fitted on the cached text tokens. The boxes do not change. OUT is the
+    same checkpoint with the fitted heads (minutes on a CPU).
+
+    Example:
+
+        nametk train text-heads --data data/text_heads --checkpoint runs/roles --out runs/text_heads
+    """
+    import dataclasses
+
+    from toolkit.model.checkpoint import DEFAULT_CHECKPOINT_DIR
+    from toolkit.model.text_heads import TEXT_HEADS_FIT, train_text_heads
+
+    record = train_text_heads(
+        checkpoint or DEFAULT_CHECKPOINT_DIR,
+        data,
+        out,
+        config=dataclasses.replace(TEXT_HEADS_FIT, epochs=epochs),
+        seed=seed,
+        progress=progress,
+        features_cache=features_cache,
+    )
+    before, after = record["val_accuracy_before"], record["val_accuracy"]
+    typer.echo(
+        f"validation ({after['class_all']['n']} instructions): class {before['class_all']['rate']:.1%} -> "
+        f"{after['class_all']['rate']:.1%}, all tags right {before['tags_all']['rate']:.1%} -> "
+        f"{after['tags_all']['rate']:.1%} -> {out}"
     )

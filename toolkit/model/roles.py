@@ -12,8 +12,8 @@ the object is the instruction's src or its dst (`annotated_roles`), for
 typed phrases and names alike. Training (`train_roles`) keeps the shipped
 network frozen: one pass of it over the training instructions (in eval mode,
 exactly as at inference, on RGB-D proposals) caches every instruction's
-token features (`RoleSequence`, optionally on disk, so that the head can be
-fitted again without the pass), and only the head is fitted on them (AdamW,
+token features (`text_features.TextSequence`, optionally on disk, so that the
+head can be fitted again without the pass), and only the head is fitted on them (AdamW,
 binary cross-entropy, each phrase one example). Destination-first word
 orders are rare in the generated data (3 of the 94 training templates), so
 their phrases weigh more (up to `DST_FIRST_WEIGHT` times, so that both
@@ -24,29 +24,31 @@ other tensor is unchanged.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import logging
-import math
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import torch
 from torch.nn import functional as F
 
 from toolkit.errors import ModelError
+from toolkit.model.text_features import (
+    HeadFitConfig,
+    TextSequence,
+    cached_sequences,
+    fit_on_sequences,
+    padded,
+    save_with_record,
+)
 
 if TYPE_CHECKING:
-    from toolkit.dataset.reader import Dataset
     from toolkit.language.records import Instruction
     from toolkit.model.heads import RoleHead
     from toolkit.model.imdetr import IMDETRModel
-    from toolkit.model.predict import IMDETR
 
 log = logging.getLogger(__name__)
 
@@ -86,58 +88,16 @@ def destination_first(instruction: Instruction) -> bool:
     return "src" in roles and "dst" in roles and roles["dst"] < roles["src"]
 
 
-@dataclass(frozen=True)
-class RoleSequence:
-    """One annotated instruction with what the role head reads.
-
-    memory: (L, d) the encoder's text tokens; hidden: (L, 384) MiniLM's states
-    (both float32, L tokens with [CLS] and [SEP]). phrases: (token indices,
-    role 0 = src / 1 = dst, entity type) per annotated phrase.
-    """
-
-    memory: torch.Tensor
-    hidden: torch.Tensor
-    phrases: tuple[tuple[tuple[int, ...], int, str], ...]
-    dst_first: bool
-    scene_id: str
-    instruction_id: str
-
-
-@dataclass(frozen=True)
-class RoleTrainConfig:
-    """Fitting the head: epochs over the cached instructions, AdamW settings, instructions per step."""
-
-    epochs: int = 60
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    batch_size: int = 64
-    instructions_per_pass: int = 8
-
-    def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 1 or self.instructions_per_pass < 1:
-            raise ModelError("epochs, batch_size and instructions_per_pass must be >= 1")
-        if self.lr <= 0:
-            raise ModelError(f"lr must be > 0, got {self.lr}")
-
-
-def head_logits(head: RoleHead, sequences: Sequence[RoleSequence]) -> torch.Tensor:
+def head_logits(head: RoleHead, sequences: Sequence[TextSequence]) -> torch.Tensor:
     """(N,) dst logits of every phrase of the sequences, in order: the mean over each phrase's
     tokens of the head's token logits, as `phrase_role` takes them at inference."""
-    length = max(len(s.memory) for s in sequences)
-    b = len(sequences)
-    memory = torch.zeros(b, length, sequences[0].memory.shape[1])
-    hidden = torch.zeros(b, length, sequences[0].hidden.shape[1])
-    pad = torch.ones(b, length, dtype=torch.bool)
-    for i, s in enumerate(sequences):
-        n = len(s.memory)
-        memory[i, :n], hidden[i, :n], pad[i, :n] = s.memory, s.hidden, False
-    tokens = head(memory, hidden, pad)
+    tokens = head(*padded(sequences))
     return torch.stack(
         [tokens[i, list(idx)].mean() for i, s in enumerate(sequences) for idx, _, _ in s.phrases]
     )
 
 
-def phrase_labels(sequences: Sequence[RoleSequence]) -> tuple[torch.Tensor, torch.Tensor]:
+def phrase_labels(sequences: Sequence[TextSequence]) -> tuple[torch.Tensor, torch.Tensor]:
     """(roles, weights) of every phrase, in `head_logits` order (see the module docstring for weights)."""
     roles = [role for s in sequences for _, role, _ in s.phrases]
     first = [s.dst_first for s in sequences for _ in s.phrases]
@@ -147,141 +107,28 @@ def phrase_labels(sequences: Sequence[RoleSequence]) -> tuple[torch.Tensor, torc
     return torch.tensor(roles, dtype=torch.float32), torch.tensor(weights)
 
 
-def collect_sequences(
-    predictor: IMDETR,
-    instructions: Sequence[Instruction],
-    frames: Callable[[Instruction], Any],
-    *,
-    batch: int = 8,
-    progress: Any = None,
-) -> list[RoleSequence]:
-    """Run the frozen network over pick-and-place instructions and keep their token features.
-
-    `frames(instruction)` gives the view's `ViewFrame` (its observation's RGB-D and camera); the
-    proposals are the RGB-D proposals a trial makes of it.
-    """
-    from toolkit.model.preprocess import checked_proposals
-    from toolkit.model.spans import token_indices
-    from toolkit.perception.proposals import propose_boxes
-
-    chosen = [i for i in instructions if annotated_roles(i)]
-    task = None if progress is None else progress.add_task("role features", total=len(chosen))
-    out: list[RoleSequence] = []
-    for start in range(0, len(chosen), batch):
-        group = chosen[start : start + batch]
-        observations = [frames(i).observation for i in group]
-        given = [
-            propose_boxes(o.rgb, o.depth_m, o.intrinsics, world_from_camera=o.world_from_camera)
-            for o in observations
-        ]
-        with torch.inference_mode():
-            images, texts = predictor.encode(
-                [o.rgb for o in observations], [o.depth_m for o in observations], [i.text for i in group]
-            )
-            queries = [
-                checked_proposals(g, o.rgb.shape[1], o.rgb.shape[0], predictor.config.num_queries)[0]
-                for g, o in zip(given, observations, strict=True)
-            ]
-            outputs = predictor.forward(images, texts, queries)
-        for k, (instruction, text) in enumerate(zip(group, texts, strict=True)):
-            n = len(text.char_spans)
-            phrases = tuple(
-                (tuple(idx), ROLES.index(role), entity_type)
-                for s, e, entity_type, role in annotated_roles(instruction)
-                if (idx := token_indices(text.char_spans, s, e))
-            )
-            if phrases:
-                out.append(
-                    RoleSequence(
-                        memory=outputs["text_memory"][k, :n].float().clone(),
-                        hidden=text.hidden.float().clone(),
-                        phrases=phrases,
-                        dst_first=destination_first(instruction),
-                        scene_id=instruction.scene_id,
-                        instruction_id=str(instruction.meta.get("instruction_id", "")),
-                    )
-                )
-        if task is not None:
-            progress.advance(task, len(group))
-    return out
-
-
-def save_sequences(path: Path, sequences: Sequence[RoleSequence]) -> None:
-    """Cached features as safetensors (the tensors) with a JSON index beside them (`<path>.json`)."""
-    from safetensors.torch import save_file
-
-    tensors = {}
-    for i, s in enumerate(sequences):
-        tensors[f"{i}.memory"], tensors[f"{i}.hidden"] = s.memory.contiguous(), s.hidden.contiguous()
-    index = [
-        {
-            "phrases": [[list(t), r, e] for t, r, e in s.phrases],
-            "dst_first": s.dst_first,
-            "scene_id": s.scene_id,
-            "instruction_id": s.instruction_id,
-        }
-        for s in sequences
-    ]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path))
-    Path(f"{path}.json").write_text(json.dumps(index))
-
-
-def load_sequences(path: Path) -> list[RoleSequence]:
-    """What `save_sequences` wrote."""
-    from safetensors.torch import load_file
-
-    tensors = load_file(str(path))
-    index = json.loads(Path(f"{path}.json").read_text())
-    return [
-        RoleSequence(
-            tensors[f"{i}.memory"],
-            tensors[f"{i}.hidden"],
-            tuple((tuple(t), int(r), str(e)) for t, r, e in entry["phrases"]),
-            bool(entry["dst_first"]),
-            str(entry["scene_id"]),
-            str(entry["instruction_id"]),
-        )
-        for i, entry in enumerate(index)
-    ]
-
-
 def fit_head(
-    head: RoleHead, sequences: Sequence[RoleSequence], config: RoleTrainConfig, *, seed: int
+    head: RoleHead, sequences: Sequence[TextSequence], config: HeadFitConfig, *, seed: int
 ) -> list[dict[str, float]]:
     """Fit `head` on the sequences' phrases (in place); per-epoch mean loss and training accuracy."""
-    if not sequences:
+    if not any(s.phrases for s in sequences):
         raise ModelError("no annotated pick-and-place phrases to train the role head on")
-    torch.manual_seed(seed)
-    optimizer = torch.optim.AdamW(head.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    steps = config.epochs * math.ceil(len(sequences) / config.batch_size)
-    step, history = 0, []
+
+    def batch_loss(chosen: Sequence[TextSequence]) -> tuple[torch.Tensor, int, int]:
+        logits = head_logits(head, chosen)
+        labels, weights = phrase_labels(chosen)
+        per_phrase = F.binary_cross_entropy_with_logits(logits, labels, reduction="none")
+        right = int(((logits.detach() >= 0) == (labels >= 0.5)).sum())
+        return (per_phrase * weights).sum() / weights.sum(), right, len(labels)
+
     head.train()
-    for epoch in range(config.epochs):
-        order = np.random.default_rng([seed, epoch]).permutation(len(sequences))
-        losses, right, total = [], 0, 0
-        for start in range(0, len(order), config.batch_size):
-            chosen = [sequences[int(i)] for i in order[start : start + config.batch_size]]
-            logits = head_logits(head, chosen)
-            labels, weights = phrase_labels(chosen)
-            per_phrase = F.binary_cross_entropy_with_logits(logits, labels, reduction="none")
-            loss = (per_phrase * weights).sum() / weights.sum()
-            for group in optimizer.param_groups:  # cosine decay to 5%
-                group["lr"] = config.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * step / steps)))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            step += 1
-            losses.append(float(loss.detach()))
-            right += int(((logits.detach() >= 0) == (labels >= 0.5)).sum())
-            total += len(labels)
-        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "accuracy": right / total})
+    history = fit_on_sequences(head.parameters(), sequences, config, batch_loss, seed=seed)
     head.eval()
     return history
 
 
 @torch.no_grad()
-def role_accuracy(head: RoleHead, sequences: Sequence[RoleSequence]) -> dict[str, dict[str, float]]:
+def role_accuracy(head: RoleHead, sequences: Sequence[TextSequence]) -> dict[str, dict[str, float]]:
     """Accuracy (k, n, rate) of the head over all phrases, names, typed phrases, and the names of
     destination-first instructions."""
     if not sequences:
@@ -322,22 +169,12 @@ def with_role_head(model: IMDETRModel) -> IMDETRModel:
     return fresh.eval()
 
 
-def _split(dataset: Dataset) -> tuple[list[Instruction], list[Instruction]]:
-    from toolkit.model.dataset_io import is_validation_scene
-
-    train: list[Instruction] = []
-    val: list[Instruction] = []
-    for instruction in dataset.iter_instructions(instruction_class="pick-and-place"):
-        (val if is_validation_scene(instruction.scene_id) else train).append(instruction)
-    return train, val
-
-
 def train_roles(
     checkpoint_dir: Path,
     data_dir: Path,
     out_dir: Path,
     *,
-    config: RoleTrainConfig | None = None,
+    config: HeadFitConfig | None = None,
     seed: int = 0,
     progress: bool = True,
     features_cache: Path | None = None,
@@ -345,32 +182,19 @@ def train_roles(
     """Add a role head to the checkpoint in `checkpoint_dir`, fit it on `data_dir`'s pick-and-place
     instructions (every 20th scene for validation), write the checkpoint to `out_dir` with the
     head's record in its meta (`role_head`) and return that record. `features_cache`: a folder
-    that keeps the frozen network's features (read when they are there, else written), so that
-    the head can be fitted again without the pass; the same checkpoint and data are assumed."""
-    from toolkit.dataset.reader import open_dataset
-    from toolkit.model.checkpoint import load_model, read_checkpoint_config, save_checkpoint
-    from toolkit.model.config import TrainConfig
-    from toolkit.model.predict import IMDETR
-    from toolkit.progress import progress_bar
+    that keeps the frozen network's features (`text_features.cached_sequences`)."""
+    from toolkit.model.checkpoint import load_model
 
-    cfg = config or RoleTrainConfig()
+    cfg = config or HeadFitConfig()
     t0 = time.perf_counter()
-    saved = read_checkpoint_config(checkpoint_dir)
     model = with_role_head(load_model(checkpoint_dir))
-    cached = [] if features_cache is None else [features_cache / f"{s}.safetensors" for s in ("train", "val")]
-    if cached and all(p.exists() for p in cached):
-        train_seq, val_seq = (load_sequences(p) for p in cached)
-    else:
-        predictor, dataset = IMDETR(model), open_dataset(data_dir)
-        train, val = _split(dataset)
-        frames = _frames(dataset)
-        with progress_bar() if progress else contextlib.nullcontext() as bar:
-            train_seq = collect_sequences(
-                predictor, train, frames, batch=cfg.instructions_per_pass, progress=bar
-            )
-            val_seq = collect_sequences(predictor, val, frames, batch=cfg.instructions_per_pass, progress=bar)
-        for path, sequences in zip(cached, (train_seq, val_seq), strict=False):
-            save_sequences(path, sequences)
+    train_seq, val_seq = (
+        [s for s in part if s.phrases]
+        for part in cached_sequences(
+            model, data_dir, features_cache, keep=lambda i: bool(annotated_roles(i)),
+            batch=cfg.instructions_per_pass, progress=progress,
+        )
+    )
     features_s = time.perf_counter() - t0
     assert model.role_head is not None
     history = fit_head(model.role_head, train_seq, cfg, seed=seed)
@@ -389,32 +213,18 @@ def train_roles(
         "features_s": round(features_s, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    train_config = None if saved.get("train") is None else TrainConfig.from_dict(saved["train"])
-    meta = {**saved.get("meta", {}), "role_head": record}
-    save_checkpoint(Path(out_dir), model, train_config=train_config, meta=meta)
+    save_with_record(checkpoint_dir, model, out_dir, "role_head", record)
     (Path(out_dir) / "role_history.json").write_text(json.dumps(history, indent=1))
     return record
 
 
-def _frames(dataset: Dataset) -> Callable[[Instruction], Any]:
-    def frame(instruction: Instruction) -> Any:
-        return dataset.view_frame(instruction.scene_id, instruction.view)
-
-    return frame
-
-
 __all__ = [
     "ROLES",
-    "RoleSequence",
-    "RoleTrainConfig",
     "annotated_roles",
-    "collect_sequences",
     "destination_first",
     "fit_head",
-    "load_sequences",
     "phrase_role",
     "role_accuracy",
-    "save_sequences",
     "train_roles",
     "with_role_head",
 ]
