@@ -73,6 +73,11 @@ class Encoded:
     query_pos: torch.Tensor
     reference: torch.Tensor | None
 
+    @property
+    def text_memory(self) -> torch.Tensor:
+        """(B, L, d) the encoder's text tokens: all the text-side heads read."""
+        return self.memory[:, self.n_img :]
+
 
 Batch = TypeVar("Batch", ModelInputs, Encoded)
 
@@ -207,7 +212,7 @@ class IMDETRModel(nn.Module):
             encoded.queries, encoded.query_pos, query_pad, encoded.memory, encoded.pos, pad
         )
         reference = encoded.reference
-        text_memory = encoded.memory[:, n_img:]
+        text_memory = encoded.text_memory
         proj_q, proj_t = self.align(hs, text_memory)
         sentence = None
         if self.config.class_from_sentence:

@@ -54,7 +54,7 @@ ProposalFn = Callable[[np.ndarray, np.ndarray], "np.ndarray | Sequence[Sequence[
 TextFn = Callable[[Sequence[str]], list[TextFeatures]]
 
 
-# A batch of one and its encoder output (`IMDETR.encoded_forward`): what the relation step reads.
+# A batch and its encoder output (`IMDETR.encoded`); the relation step reads one sample's.
 Reading = tuple[ModelInputs, Encoded]
 
 
@@ -413,8 +413,18 @@ class IMDETR:
         proposals: Sequence[np.ndarray],
     ) -> tuple[dict[str, torch.Tensor], Reading]:
         """`forward`'s outputs, and its batch and encoder output, for `relation_coverage`."""
+        inputs, encoded = self.encoded(images, texts, proposals)
+        return self.model.decode(inputs, encoded), (inputs, encoded)
+
+    def encoded(
+        self,
+        images: Sequence[ImageFeatures],
+        texts: Sequence[TextFeatures],
+        proposals: Sequence[np.ndarray],
+    ) -> Reading:
+        """The batch and the cross-modal encoder's output, without the decoder (what the heads
+        fitted on the frozen network read: `Encoded.text_memory`)."""
         inputs = collate(images, texts, proposals, self.config.num_queries)
         if self.config.query_mode == "learned":
             inputs = learned_query_inputs(inputs, self.config.num_queries)
-        encoded = self.model.encode(inputs)
-        return self.model.decode(inputs, encoded), (inputs, encoded)
+        return inputs, self.model.encode(inputs)

@@ -3,8 +3,9 @@
 Two heads are fitted after the network, with every other tensor frozen: the
 role head (`toolkit.model.roles`) and the text heads, class and phrase tags
 (`toolkit.model.text_heads`). Both read only the cross-modal encoder's text
-tokens and MiniLM's states, so one pass of the network over the data (eval
-mode, RGB-D proposals, exactly as at inference) gives all they learn from: a
+tokens and MiniLM's states, so one pass of the encoder over the data (eval
+mode, RGB-D proposals, exactly as at inference; the decoder is not needed)
+gives all they learn from: a
 `TextSequence` per instruction, kept on disk when asked (`features_cache`),
 so that a head can be fitted again without the pass. `fit_on_sequences` is
 the loop both share (AdamW, cosine decay to 5%, a fresh order per epoch);
@@ -84,7 +85,7 @@ def collect_sequences(
     batch: int = 8,
     progress: Any = None,
 ) -> list[TextSequence]:
-    """Run the frozen network over the instructions and keep their text features and labels.
+    """Run the frozen encoder over the instructions and keep their text features and labels.
 
     `frames(instruction)` gives the view's `ViewFrame` (its observation's RGB-D and camera); the
     proposals are the RGB-D proposals a trial makes of it.
@@ -112,7 +113,7 @@ def collect_sequences(
                 checked_proposals(g, o.rgb.shape[1], o.rgb.shape[0], predictor.config.num_queries)[0]
                 for g, o in zip(given, observations, strict=True)
             ]
-            outputs = predictor.forward(images, texts, queries)
+            _, encoded = predictor.encoded(images, texts, queries)
         for k, (instruction, text) in enumerate(zip(group, texts, strict=True)):
             n = len(text.char_spans)
             phrases = tuple(
@@ -123,7 +124,7 @@ def collect_sequences(
             spans = [(s.start, s.end, s.entity_type) for s in instruction.spans]
             out.append(
                 TextSequence(
-                    memory=outputs["text_memory"][k, :n].float().clone(),
+                    memory=encoded.text_memory[k, :n].float().clone(),
                     hidden=text.hidden.float().clone(),
                     phrases=phrases,
                     dst_first=destination_first(instruction),
