@@ -376,13 +376,9 @@ def _replay_plain(task: Any) -> list[dict[str, Any]]:
     from toolkit.evaluate.replay import _replay_file
     from toolkit.matcher.matching import FewShotMatcher
     from toolkit.matcher.memory import ObjectMemory
-    from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
-    config = task.config
-    imdetr, embedder = _models(
-        config.imdetr_dir, config.matcher_dir, config.phrase_grammar, config.spatial_relations
-    )
+    imdetr, embedder = task.config.models()
     with ObjectMemory(":memory:") as memory:
         matcher = FewShotMatcher(embedder, memory) if task.condition == "with_naming" else None
         system, named = System(imdetr, matcher), dict[int, bool]()
@@ -419,12 +415,11 @@ def reuse(full: Path, rounds: int) -> dict[str, Any]:
     process with the task's shared work (`replay_task`) and without it, alternating."""
     from toolkit.evaluate.evaluate import plan_replay
     from toolkit.evaluate.replay import replay_task
-    from toolkit.trials.run import _models
 
     run = linked_run(full, WORK / "run_scene", 1)
     tasks = plan_replay(run, _config())
     c0 = time.process_time()
-    _models(tasks[0].config.imdetr_dir, tasks[0].config.matcher_dir, True)
+    tasks[0].config.models()
     load_cpu_s = time.process_time() - c0
     replay_task(tasks[0])  # warm: imports (sklearn), the page cache
     recordings = sum(len(t.files) for t in tasks)

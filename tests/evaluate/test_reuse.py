@@ -100,14 +100,13 @@ def test_a_replay_with_reuse_gives_every_row_of_one_without(
     from toolkit.evaluate.replay import ReplayTask, _replay_file, replay_task
     from toolkit.matcher.matching import FewShotMatcher
     from toolkit.matcher.memory import ObjectMemory
-    from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
     task = with_naming_task
     assert isinstance(task, ReplayTask)
     with caplog.at_level(logging.DEBUG, logger="toolkit.evaluate.replay"):
         shared = replay_task(task)
-    imdetr, embedder = _models(task.config.imdetr_dir, task.config.matcher_dir, task.config.phrase_grammar)
+    imdetr, embedder = task.config.models()
     with ObjectMemory(":memory:") as memory:
         system = System(imdetr, FewShotMatcher(embedder, memory))
         named: dict[int, bool] = {}

@@ -46,6 +46,8 @@ if TYPE_CHECKING:
     from toolkit.annotate.labels import TrialAnnotation
     from toolkit.evaluate.imported import EpisodeNaming
     from toolkit.evaluate.reuse import SharedLooks
+    from toolkit.matcher.embedders import Embedder
+    from toolkit.model.predict import IMDETR
     from toolkit.model.records import Prediction
     from toolkit.perception.observation import Observation
     from toolkit.recording.reader import TrialLog
@@ -74,6 +76,13 @@ class ReplayConfig:
     # A review folder of `nametk annotate pull` ("": none): its labels judge the trials it covers.
     annotations_dir: str = ""
 
+    def models(self) -> tuple[IMDETR, Embedder]:
+        """The predictor and the matcher's embedder this config scores with, loaded once per process
+        (`toolkit.trials.run._models`, keyed by every setting that changes the predictor)."""
+        from toolkit.trials.run import _models
+
+        return _models(self.imdetr_dir, self.matcher_dir, self.phrase_grammar, self.spatial_relations)
+
 
 @dataclass(frozen=True)
 class ReplayTask:
@@ -97,13 +106,9 @@ def replay_task(task: ReplayTask) -> list[dict[str, Any]]:
     from toolkit.evaluate.reuse import SharedEmbeddings, SharedLooks
     from toolkit.matcher.matching import FewShotMatcher, MatchConfig
     from toolkit.matcher.memory import ObjectMemory
-    from toolkit.trials.run import _models
     from toolkit.trials.system import System
 
-    config = task.config
-    imdetr, embedder = _models(
-        config.imdetr_dir, config.matcher_dir, config.phrase_grammar, config.spatial_relations
-    )
+    imdetr, embedder = task.config.models()
     folder = task.config.annotations_dir
     annotations = load_annotations(Path(task.run_dir), Path(folder)) if folder else {}
     with ObjectMemory(":memory:") as memory:
