@@ -34,7 +34,6 @@ def query_coverage(
     return (soft + sim.float().masked_fill(hidden[None], float("-inf")).softmax(-1)) / 2
 
 
-
 def ground_tokens(coverage: torch.Tensor, token_idx: Sequence[int]) -> tuple[int, float]:
     """Best query for a set of tokens and its score; (-1, 0.0) without queries or tokens."""
     if coverage.shape[0] == 0 or not token_idx:

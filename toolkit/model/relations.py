@@ -60,6 +60,7 @@ SUPERLATIVE_CUES: Cues = (
     ("backmost", ("farthest from me", "furthest from me", "farthest", "furthest", "at the very back",
                   "at the back", "backmost")),
 )
+SUPERLATIVES = tuple(relation for relation, _ in SUPERLATIVE_CUES)
 # A query is a candidate when it covers the head at least this share of the best query's
 # coverage (chosen on the development sets, seeds 0 and 500, among 0.3, 0.5, 0.7, 0.85).
 CANDIDATE_SHARE = 0.7
@@ -189,7 +190,7 @@ def pick_candidate(
     """
     if not cands:
         return None
-    if relation in ("leftmost", "rightmost", "frontmost", "backmost"):
+    if relation in SUPERLATIVES:
         key = {
             "leftmost": lambda q: places[q].column_px,
             "rightmost": lambda q: -places[q].column_px,
