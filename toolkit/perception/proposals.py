@@ -42,7 +42,11 @@ class ProposalConfig:
     max_tilt_deg: float = 25.0
     min_height_m: float = 0.006
     max_height_m: float = 0.6
-    # Neighbours whose depths differ by more than this (plus a share of depth) are cut apart.
+    # Neighbours (at cluster_stride) whose depths differ by more than this plus a share of the
+    # depth are cut apart: 3.8 cm at 0.9 m. A finer cut (full resolution, 1.5 cm + 1.5%)
+    # separates more occluded objects from what stands in front of them, but splits more
+    # objects that hide a part of themselves (a curved banana, a mug's handle):
+    # bench/bench_proposals.py measures both side by side.
     depth_jump_m: float = 0.02
     depth_jump_rel: float = 0.02
     min_pixels: int = 90
@@ -109,16 +113,21 @@ def propose(
     _check_inputs(rgb, depth_m, intrinsics)
     rays = _pixel_rays(intrinsics, depth_m.shape)
     plane = fit_table_plane(depth_m, rays, world_from_camera=world_from_camera, config=config)
-    s = config.cluster_stride
-    depth_small = np.ascontiguousarray(depth_m[s // 2 :: s, s // 2 :: s])
-    rays_small = rays[s // 2 :: s, s // 2 :: s]
-    above_small = _above(plane, depth_small, rays_small, config)
-    labels, count = _components(above_small & ~_far_side_of_jumps(depth_small, config))
     height_full = _height_map(plane, depth_m, rays)
     above_full = (height_full > config.min_height_m) & (height_full < config.max_height_m)
+    s = config.cluster_stride
+    depth_small = np.ascontiguousarray(depth_m[s // 2 :: s, s // 2 :: s])
+    groups = above_full[s // 2 :: s, s // 2 :: s] & ~_far_side_of_jumps(depth_small, config)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(groups.astype(np.uint8), connectivity=4)
     out: list[Proposal] = []
     for k in range(1, count):
-        proposal = _proposal_of(labels == k, above_full, height_full, depth_m, rays, s, config)
+        x, y, w, h, area = (int(v) for v in stats[k])
+        if area * s * s < config.min_pixels:
+            continue
+        group = np.zeros(labels.shape, dtype=bool)
+        group[y : y + h, x : x + w] = labels[y : y + h, x : x + w] == k
+        bounds = (y, y + h, x, x + w)
+        proposal = _proposal_of(group, bounds, above_full, height_full, depth_m, rays, s, config)
         if proposal is not None:
             out.append(proposal)
     return sorted(out, key=lambda p: -p.n_points)
@@ -229,11 +238,6 @@ def _height_map(plane: TablePlane, depth_m: np.ndarray, rays: np.ndarray) -> np.
     return np.where(depth_m > 0, height, np.float32(-1.0))
 
 
-def _above(plane: TablePlane, depth: np.ndarray, rays: np.ndarray, config: ProposalConfig) -> np.ndarray:
-    height = _height_map(plane, depth, rays)
-    return (height > config.min_height_m) & (height < config.max_height_m)
-
-
 def _far_side_of_jumps(depth: np.ndarray, config: ProposalConfig) -> np.ndarray:
     """Pixels just behind an occluding edge: cutting them separates overlapping objects."""
     cut = np.zeros(depth.shape, dtype=bool)
@@ -253,13 +257,9 @@ def _far_side_of_jumps(depth: np.ndarray, config: ProposalConfig) -> np.ndarray:
     return cut
 
 
-def _components(mask: np.ndarray) -> tuple[np.ndarray, int]:
-    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4)
-    return labels, int(count)
-
-
 def _proposal_of(
     small: np.ndarray,
+    bounds: tuple[int, int, int, int],
     above_full: np.ndarray,
     height_full: np.ndarray,
     depth_m: np.ndarray,
@@ -267,14 +267,12 @@ def _proposal_of(
     stride: int,
     config: ProposalConfig,
 ) -> Proposal | None:
-    if int(small.sum()) * stride * stride < config.min_pixels:
-        return None
     h, w = above_full.shape
-    ys, xs = np.nonzero(small)
-    # Region of the group at full resolution, one low-res pixel of slack.
-    y0, y1 = max(0, (ys.min() - 1) * stride), min(h, (ys.max() + 2) * stride)
-    x0, x1 = max(0, (xs.min() - 1) * stride), min(w, (xs.max() + 2) * stride)
-    sub = small[max(0, ys.min() - 1) : ys.max() + 2, max(0, xs.min() - 1) : xs.max() + 2]
+    gy0, gy1, gx0, gx1 = bounds  # the group's rows and columns at cluster resolution
+    # Region of the group at full resolution, one cluster pixel of slack.
+    y0, y1 = max(0, (gy0 - 1) * stride), min(h, (gy1 + 1) * stride)
+    x0, x1 = max(0, (gx0 - 1) * stride), min(w, (gx1 + 1) * stride)
+    sub = small[max(0, gy0 - 1) : gy1 + 1, max(0, gx0 - 1) : gx1 + 1]
     up = np.repeat(np.repeat(sub, stride, axis=0), stride, axis=1).astype(np.uint8)
     up = cv2.dilate(up, np.ones((3, 3), np.uint8))[: y1 - y0, : x1 - x0].astype(bool)
     region = up & above_full[y0:y1, x0:x1]
