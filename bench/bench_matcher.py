@@ -141,6 +141,8 @@ def main() -> None:
                         help="torch threads for queries (one query is a batch of ~8 crops: a second thread "
                              "only adds synchronisation on shared cores)")
     args = parser.parse_args()
+    if args.calibrate and args.episodes == 0:
+        parser.error("--calibrate sets the thresholds on easy episodes: give --episodes N (N > 0)")
     import torch
 
     torch.set_num_threads(args.threads)
@@ -173,8 +175,9 @@ def main() -> None:
                                       "cosine_threshold": found["cosine_threshold"]})
         print("calibrated:", found)
     for r in results:
-        if "efficientnet" in r["method"]:
-            r["calibrated_thresholds_4_views"] = calibrate([x for x in r["_rows"][4] if x["tier"] == "easy"])
+        easy = [x for x in r["_rows"][4] if x["tier"] == "easy"]
+        if "efficientnet" in r["method"] and easy:
+            r["calibrated_thresholds_4_views"] = calibrate(easy)
         r.pop("_rows")
     report = {
         "task": "memorise from a lone-object scene, find among the proposals of a 6-8-object scene "

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
 import pytest
 
+from toolkit.boxes import iou_xyxy
 from toolkit.matcher.evaluation import HARD_CASES, OCCLUDED_VISIBLE, build_episode, build_hard_episode
 from toolkit.sim.cameras import VIEW_NAMES, novel_camera_poses
 from toolkit.sim.catalog import Catalog
@@ -52,3 +56,31 @@ def test_easy_and_hard_episodes_use_seeds_of_their_own(catalog: Catalog) -> None
     assert easy is not None and (easy.tier, easy.case) == ("easy", "easy")
     hard = build_hard_episode(1, catalog)
     assert hard is not None and hard.seed != easy.seed and hard.case == "same_shape+none"
+
+
+def test_an_answer_is_right_when_its_mask_is_mostly_the_target(catalog: Catalog) -> None:
+    # Index 2: a marker pen half hidden by a coffee can in front of it, seen as two pieces,
+    # one on each side. Each piece is the pen (a grasp takes it), though neither box covers
+    # half of the pen's visible box; a proposal of the can and a piece together is not.
+    episode = build_hard_episode(2, catalog)
+    assert episode is not None and episode.nuisance == "occluded"
+    query = episode.query
+    truth = query.frame.truth
+    assert query.target is not None and query.target_box is not None
+    occluder = max(b.index for b in truth.boxes)  # with_occluder adds it last
+    share = [float(np.mean(truth.instance_mask[p.mask] == query.target.index + 1)) for p in query.proposals]
+    right = [k for k in range(len(query.proposals)) if query.correct(k)]
+    assert right == [k for k, v in enumerate(share) if v > 0.5] and query.target_proposed
+    assert any(iou_xyxy(query.proposals[k].box_xyxy, query.target_box) < 0.5 for k in right)
+    in_front = max(range(len(query.proposals)),
+                   key=lambda k: int((query.proposals[k].mask & (truth.instance_mask == occluder + 1)).sum()))
+    assert not query.correct(in_front)
+    piece, can = query.proposals[right[0]], query.proposals[in_front]
+    assert can.mask.sum() > piece.mask.sum()
+    merged = replace(piece, mask=piece.mask | can.mask, box_xyxy=_union(piece.box_xyxy, can.box_xyxy))
+    assert not replace(query, proposals=(merged,)).correct(0)
+    assert not any(episode.absent.correct(k) for k in range(len(episode.absent.proposals)))
+
+
+def _union(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))

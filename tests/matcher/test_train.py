@@ -35,6 +35,14 @@ def test_variants_recolour_the_compiled_model_and_reset_restores_it(catalog: Cat
     assert variant_transform("apple", 1) == variant_transform("apple", 1) != variant_transform("apple", 2)
 
 
+def test_a_near_variant_changes_a_colour_less_than_a_far_one() -> None:
+    red = np.array([0.8, 0.1, 0.1])
+    far = [np.abs(variant_transform("apple", v).apply(red) - red).max() for v in range(1, 6)]
+    near = [np.abs(variant_transform("apple", v, near=True).apply(red) - red).max() for v in range(5)]
+    assert variant_transform("apple", 0, near=True) != variant_transform("apple", 0)
+    assert 0.0 < max(near) < min(far) and len(set(near)) == 5
+
+
 def test_crops_are_labelled_and_deterministic() -> None:
     a, b = generate_crops(TINY, seed=3), generate_crops(TINY, seed=3)
     assert len(a) > 5 and a.inputs.shape[1:] == (5, 64, 64)

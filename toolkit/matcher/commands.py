@@ -13,6 +13,8 @@ def matcher(
     seed: Annotated[int, typer.Option(help="random seed (data and training)")] = 0,
     scenes: Annotated[int, typer.Option(min=1, help="sim scenes to render crops from")] = 300,
     variants: Annotated[int, typer.Option(min=1, help="colour variants per catalog object")] = 6,
+    near_variants: Annotated[int, typer.Option(min=0, help="more variants per object with a nearby "
+                                               "colour (a look-alike's)")] = 0,
     steps: Annotated[int, typer.Option(min=1, help="training steps")] = 700,
     batch_size: Annotated[int, typer.Option(min=2, help="crops per step")] = 96,
     lr: Annotated[float, typer.Option(min=0.0, help="peak learning rate (AdamW, one-cycle)")] = 3e-3,
@@ -37,7 +39,8 @@ def matcher(
     from toolkit.matcher.train import MatcherTrainConfig, train_matcher
 
     config = MatcherTrainConfig(
-        data=CropDataConfig(n_scenes=scenes, variants=variants, workers=workers, tint=tint),
+        data=CropDataConfig(n_scenes=scenes, variants=variants, near_variants=near_variants, workers=workers,
+                            tint=tint),
         steps=steps, batch_size=batch_size, lr=lr, precision=precision, occlude_share=occlude,
     )
     result = train_matcher(config, out, seed=seed, progress=progress, resume=resume)

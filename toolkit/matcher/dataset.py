@@ -37,10 +37,16 @@ class CropDataConfig:
     n_scenes: int = 300
     rounds: int = 2
     variants: int = 6
+    # Identities per object beyond `variants` with a nearby colour (variant_transform(near=True)).
+    near_variants: int = 0
     object_range: tuple[int, int] = (6, 10)
     workers: int = 2
     # Light colour: each channel scaled down by up to this much (0 = white light only).
     tint: float = 0.0
+
+    @property
+    def identities_per_object(self) -> int:
+        return self.variants + self.near_variants
 
 
 @dataclass(frozen=True)
@@ -48,7 +54,7 @@ class CropSet:
     """Quantised crops with identity labels.
 
     inputs (N, C, 64, 64) uint8 (see `decode`), scalars (N, 2) float32,
-    labels (N,) int64 = catalog index * variants + variant, scene (N,) int32.
+    labels (N,) int64 = catalog index * identities_per_object + variant, scene (N,) int32.
     """
 
     inputs: np.ndarray
@@ -130,9 +136,11 @@ def _scene_crops(task: tuple[int, CropDataConfig]) -> CropSet:
     inputs, scalars, labels = [], [], []
     with SceneRenderer(world, amodal=False) as renderer:
         for _ in range(config.rounds):
-            variants = rng.integers(0, config.variants, size=len(world.instances))
+            variants = rng.integers(0, config.identities_per_object, size=len(world.instances))
             for inst, v in zip(world.instances, variants, strict=True):
-                editor.recolour(inst.index, inst.catalog_id, int(v), rng=rng)
+                near = int(v) >= config.variants  # variants on are the nearby colours, numbered from 0
+                variant = int(v) - config.variants if near else int(v)
+                editor.recolour(inst.index, inst.catalog_id, variant, rng=rng, near=near)
             editor.light(sample_lighting(rng, tint=config.tint))
             for frame in renderer.render_views():
                 proposals = propose(frame.rgb, frame.depth_m, frame.intrinsics,
@@ -144,7 +152,7 @@ def _scene_crops(task: tuple[int, CropDataConfig]) -> CropSet:
                     inputs.append(encode(x))
                     scalars.append(s)
                     cid = world.instances[inst_index].catalog_id
-                    labels.append(index_of[cid] * config.variants + int(variants[inst_index]))
+                    labels.append(index_of[cid] * config.identities_per_object + int(variants[inst_index]))
             editor.reset()
     if not labels:
         return _empty()

@@ -10,8 +10,8 @@ never uses):
   least 30% visible; all its RGB-D proposals;
 - absent scene: a 6-8-object scene with a same-category object but without
   the target (for the "not found" rate).
-The sim boxes serve only to pick the shown object and to grade answers
-(IoU >= 0.5 with the target's visible box).
+The sim boxes pick the shown object; the sim instance mask grades answers
+(right when most of the answer's proposal mask is the target: `QueryView`).
 
 Those are the easy tier (`build_episode`): same-category objects in this
 catalog differ clearly in colour or size. The hard tier
@@ -21,7 +21,7 @@ toolkit/sim/variants.py): the same product in another colourway, or an
 object of the same shape with only its body in a nearby colour; and one
 nuisance, in turn: none, the target partly occluded (30-75% visible: an
 occluder placed between it and the camera by scene sampling, at a place
-where the RGB-D proposals still give the target a box of its own), seen from a
+where some RGB-D proposal is still mostly the target), seen from a
 view that was not memorised (toolkit.sim.cameras.novel_camera_poses), or
 under a lamp the embedding never saw in training (toolkit/sim/appearance.py
 `sample_other_lighting`; the memorised views keep the default light). The
@@ -32,7 +32,7 @@ grade episodes only; the matcher gets RGB-D, intrinsics and proposals.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -45,7 +45,7 @@ from toolkit.perception.crops import ObjectCrop, crop_object
 from toolkit.perception.proposals import Proposal, propose
 from toolkit.sim.cameras import VIEW_NAMES, default_camera_poses, novel_camera_poses
 from toolkit.sim.catalog import Catalog
-from toolkit.sim.render import SceneRenderer, ViewFrame
+from toolkit.sim.render import ObjectBox, SceneRenderer, ViewFrame
 from toolkit.sim.variants import VARIANT_KINDS, make_variant, with_variants
 
 if TYPE_CHECKING:
@@ -55,6 +55,8 @@ if TYPE_CHECKING:
 
 MIN_VISIBLE = 0.3
 MATCH_IOU = 0.5
+# An answer is the target when more than this share of its proposal's mask is the target's.
+MAJORITY = 0.5
 TIERS = ("easy", "hard")
 NUISANCES = ("none", "occluded", "novel_view", "lighting")
 # Episode i of the hard tier is case i mod 8: every twin kind under every nuisance.
@@ -69,23 +71,38 @@ OCCLUDER_LATERAL_M = (0.0, 0.015, -0.015, 0.03, -0.03, 0.045, -0.045)
 
 @dataclass(frozen=True)
 class QueryView:
-    """One view of a scene with its proposals' crops; target_box is None when the target is absent."""
+    """One view of a scene with its proposals' crops; `target` (the judge's) is None when it is absent.
+
+    An answer is right when most of its proposal's mask is the target's pixels (the
+    simulator's instance mask): the object a grasp of that proposal would take. A box
+    test would count a proposal that merged the target with the object in front of it
+    (its box spans both) and miss one that holds only the part seen beside that object.
+    """
 
     frame: ViewFrame
     proposals: tuple[Proposal, ...]
     crops: tuple[ObjectCrop, ...]
-    target_box: tuple[float, float, float, float] | None
+    target: ObjectBox | None
+
+    @property
+    def target_box(self) -> tuple[float, float, float, float] | None:
+        return None if self.target is None else self.target.box_xyxy
+
+    def target_share(self, index: int) -> float:
+        """The share of proposal `index`'s mask that is the target's pixels (0 when it is absent)."""
+        if self.target is None:
+            return 0.0
+        mask = self.proposals[index].mask
+        if not mask.any():
+            return 0.0
+        return float(np.mean(self.frame.truth.instance_mask[mask] == self.target.index + 1))
 
     def correct(self, index: int | None) -> bool:
-        if index is None or self.target_box is None:
-            return False
-        return iou_xyxy(self.proposals[index].box_xyxy, self.target_box) >= MATCH_IOU
+        return index is not None and self.target_share(index) > MAJORITY
 
     @property
     def target_proposed(self) -> bool:
-        return self.target_box is not None and any(
-            iou_xyxy(p.box_xyxy, self.target_box) >= MATCH_IOU for p in self.proposals
-        )
+        return any(self.correct(k) for k in range(len(self.proposals)))
 
 
 @dataclass(frozen=True)
@@ -201,7 +218,7 @@ def _query_view(
                 continue
             if twin is not None and not _visible(frame, twin):
                 continue
-            return _as_query(frame, box.box_xyxy if box is not None else None)
+            return _as_query(frame, box)
     return None
 
 
@@ -209,13 +226,13 @@ def _visible(frame: ViewFrame, catalog_id: str) -> bool:
     return any(b.catalog_id == catalog_id and b.visible_fraction >= MIN_VISIBLE for b in frame.boxes)
 
 
-def _as_query(frame: ViewFrame, target_box: tuple[float, float, float, float] | None) -> QueryView:
+def _as_query(frame: ViewFrame, target: ObjectBox | None) -> QueryView:
     proposals = tuple(_propose(frame))
     crops = tuple(
         crop_object(frame.rgb, frame.depth_m, p.box_xyxy, intrinsics=frame.intrinsics, mask=p.mask)
         for p in proposals
     )
-    return QueryView(frame=frame, proposals=proposals, crops=crops, target_box=target_box)
+    return QueryView(frame=frame, proposals=proposals, crops=crops, target=target)
 
 
 def _propose(frame: ViewFrame) -> list[Proposal]:
@@ -303,6 +320,23 @@ def _occluded_view(
     spec: SceneSpec, catalog: Catalog, target: str, twin: str, rng: np.random.Generator
 ) -> QueryView | None:
     """A default view in which an occluder placed in front of the target leaves 30-75% of it visible."""
+    for camera, world in occluded_worlds(spec, catalog, target, rng):
+        view = _query_view(world, target, rng, views=[camera], twin=twin, target_visible=OCCLUDED_VISIBLE)
+        # Where no proposal is mostly the target there is nothing to identify: the proposals'
+        # own benchmark (bench_proposals) counts those; try another placement.
+        if view is not None and view.target_proposed:
+            return view
+    return None
+
+
+def occluded_worlds(
+    spec: SceneSpec, catalog: Catalog, target: str, rng: np.random.Generator
+) -> Iterator[tuple[str, World]]:
+    """(camera name, world) placements of an occluder between object 0 of `spec` (`target`) and a
+    default camera, cameras in a random order, each at OCCLUDER_LATERAL_M offsets in turn.
+
+    The occluder is a graspable object of another category, OCCLUDER_EXTRA_HEIGHT_M taller.
+    """
     from toolkit.sim.objects import footprint
     from toolkit.sim.scene import with_occluder
 
@@ -316,7 +350,7 @@ def _occluded_view(
         and footprint(o, catalog).height_m >= height + OCCLUDER_EXTRA_HEIGHT_M
     ]
     if not occluders:
-        return None
+        return
     cameras = default_camera_poses()
     for camera_index in rng.permutation(len(cameras)):
         camera = cameras[int(camera_index)]
@@ -334,16 +368,4 @@ def _occluded_view(
                 )
             except SceneError:
                 continue
-            view = _query_view(
-                _rebuilt(occluded, catalog),
-                target,
-                rng,
-                views=[camera.name],
-                twin=twin,
-                target_visible=OCCLUDED_VISIBLE,
-            )
-            # Where the proposals merge the target with its occluder there is nothing to identify: the
-            # proposals' recall is their own benchmark's (bench_proposals); try another placement.
-            if view is not None and view.target_proposed:
-                return view
-    return None
+            yield camera.name, _rebuilt(occluded, catalog)

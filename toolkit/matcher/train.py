@@ -98,7 +98,7 @@ def train_matcher(
         crops = _crop_set(config, out_dir, seed=seed, bar=bar)
         data_wall_s = time.perf_counter() - t0
         train_idx, val_idx = _split_scenes(crops, config.val_fraction, seed=seed)
-        n_classes = config.data.variants * _n_catalog_objects()
+        n_classes = config.data.identities_per_object * _n_catalog_objects()
         torch.manual_seed(seed)
         net = EmbeddingNet(config.net)
         head = ArcFaceHead(config.net.embed_dim, n_classes, scale=config.arc_scale,

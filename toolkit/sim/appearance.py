@@ -105,12 +105,13 @@ class AppearanceEditor:
         model.vis.headlight.diffuse[:] = self._head_diffuse
 
     def recolour(self, index: int, catalog_id: str, variant: int, *, rng: np.random.Generator,
-                 jitter: float = 0.03) -> None:
-        """Give instance `index` the colours of `variant` (0 = catalog colours) plus a small jitter."""
+                 jitter: float = 0.03, near: bool = False) -> None:
+        """Give instance `index` the colours of `variant` (0 = catalog colours) plus a small jitter;
+        `near` takes the variant's nearby colour change (`variant_transform`)."""
         model = self.world.model
         body = self.world.instances[index].body_id
         geoms = np.flatnonzero(model.geom_bodyid == body)
-        transform = variant_transform(catalog_id, variant)
+        transform = variant_transform(catalog_id, variant, near=near)
         for g in geoms:
             model.geom_rgba[g, :3] = _jittered(transform.apply(self._geom_rgba[g, :3]), rng, jitter)
             mat = int(model.geom_matid[g])
@@ -147,11 +148,23 @@ class VariantTransform:
         return np.asarray(colorsys.hsv_to_rgb(h, s, v))
 
 
-def variant_transform(catalog_id: str, variant: int) -> VariantTransform:
-    """The fixed colour change of identity (catalog_id, variant)."""
-    if variant == 0:
+def variant_transform(catalog_id: str, variant: int, *, near: bool = False) -> VariantTransform:
+    """The fixed colour change of identity (catalog_id, variant).
+
+    `near`: a nearby colour instead of a far one (hue turned 0.03-0.09 either way, saturation and
+    value within 15%), the look-alike a home has beside the object (two mugs of one shape).
+    """
+    if variant == 0 and not near:
         return VariantTransform()
-    rng = np.random.default_rng(zlib.crc32(f"{catalog_id}#{variant}".encode()))
+    rng = np.random.default_rng(zlib.crc32(f"{catalog_id}#{'near' if near else ''}{variant}".encode()))
+    if near:
+        return VariantTransform(
+            hue_shift=float(rng.choice([-1, 1]) * rng.uniform(0.03, 0.09)),
+            saturation_scale=float(rng.uniform(0.85, 1.15)),
+            value_scale=float(rng.uniform(0.85, 1.15)),
+            grey_hue=float(rng.uniform(0, 1)),
+            grey_saturation=float(rng.uniform(0.15, 0.3)),
+        )
     return VariantTransform(
         hue_shift=float(rng.uniform(0.12, 0.88)),
         saturation_scale=float(rng.uniform(0.7, 1.3)),
