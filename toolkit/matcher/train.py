@@ -2,7 +2,8 @@
 
 `train_matcher(config, out_dir, seed=...)` renders the crop set (cached in
 `out_dir/crops.npz`, so a rerun or a resume skips it), trains EmbeddingNet
-with an ArcFace head over identities = catalog objects x colour variants,
+with an ArcFace head over identities = catalog objects x colour variants
+(far ones and, with `near_variants`, nearby ones: `CropDataConfig`),
 holds out whole scenes for a crop-level identification check, and writes
 the checkpoint (`matcher.safetensors` + `matcher.json`, see checkpoint.py).
 Training state is saved every `save_every` steps to `out_dir/state.safetensors`;
