@@ -17,8 +17,9 @@ splits more objects that hide a part of themselves.
   of object 0 (`toolkit.matcher.evaluation.occluded_worlds`, as the
   matcher's hard tier does), kept when 30-75% of the target is visible (the
   simulator's truth, so that neither setting picks the images). "Separated"
-  is the share where some proposal's mask is mostly (> 50%) the target's
-  pixels, the matcher benchmark's test of a right answer.
+  is the share where some proposal's mask is mostly the target's pixels
+  (`toolkit.trials.judge.covered_object`, the matcher benchmark's test of a
+  right answer).
 Time per image is wall and CPU (process) time on the eval-like images.
 
 Run:  .venv/bin/python -m bench.bench_proposals --scenes 20 --occluded 40
@@ -43,6 +44,7 @@ from toolkit.progress import progress_bar
 from toolkit.sim.catalog import Catalog, default_catalog
 from toolkit.sim.render import SceneRenderer, ViewFrame
 from toolkit.sim.scene import rebuild, sample_scene
+from toolkit.trials.judge import covered_object
 
 SEED_OFFSET = 7_000_000
 OCCLUDED_SEED_OFFSET = 7_500_000
@@ -177,8 +179,7 @@ def _scene_scores(frames: list[ViewFrame], config: ProposalConfig, catalog: Cata
 def _occluded_scores(occluded: list[tuple[ViewFrame, int]], config: ProposalConfig) -> dict[str, Any]:
     separated = 0
     for frame, index in occluded:
-        shares = [_shares(p, frame.truth.instance_mask)[index + 1] for p in _proposals(frame, config)]
-        separated += bool(max(shares, default=0.0) > 0.5)
+        separated += any(covered_object(frame.truth, p.mask) == index for p in _proposals(frame, config))
     return {"occluded_separated": {"k": separated, "n": len(occluded),
                                    "rate": round(separated / max(len(occluded), 1), 4)}}
 

@@ -47,6 +47,7 @@ from toolkit.sim.cameras import VIEW_NAMES, default_camera_poses, novel_camera_p
 from toolkit.sim.catalog import Catalog
 from toolkit.sim.render import ObjectBox, SceneRenderer, ViewFrame
 from toolkit.sim.variants import VARIANT_KINDS, make_variant, with_variants
+from toolkit.trials.judge import covered_object
 
 if TYPE_CHECKING:
     from toolkit.sim.cameras import CameraPose
@@ -55,8 +56,6 @@ if TYPE_CHECKING:
 
 MIN_VISIBLE = 0.3
 MATCH_IOU = 0.5
-# An answer is the target when more than this share of its proposal's mask is the target's.
-MAJORITY = 0.5
 TIERS = ("easy", "hard")
 NUISANCES = ("none", "occluded", "novel_view", "lighting")
 # Episode i of the hard tier is case i mod 8: every twin kind under every nuisance.
@@ -74,7 +73,8 @@ class QueryView:
     """One view of a scene with its proposals' crops; `target` (the judge's) is None when it is absent.
 
     An answer is right when most of its proposal's mask is the target's pixels (the
-    simulator's instance mask): the object a grasp of that proposal would take. A box
+    simulator's instance mask): the object a grasp of that proposal would take, by the
+    trials' own rule (`toolkit.trials.judge.covered_object`). A box
     test would count a proposal that merged the target with the object in front of it
     (its box spans both) and miss one that holds only the part seen beside that object.
     """
@@ -88,17 +88,10 @@ class QueryView:
     def target_box(self) -> tuple[float, float, float, float] | None:
         return None if self.target is None else self.target.box_xyxy
 
-    def target_share(self, index: int) -> float:
-        """The share of proposal `index`'s mask that is the target's pixels (0 when it is absent)."""
-        if self.target is None:
-            return 0.0
-        mask = self.proposals[index].mask
-        if not mask.any():
-            return 0.0
-        return float(np.mean(self.frame.truth.instance_mask[mask] == self.target.index + 1))
-
     def correct(self, index: int | None) -> bool:
-        return index is not None and self.target_share(index) > MAJORITY
+        if index is None or self.target is None:
+            return False
+        return covered_object(self.frame.truth, self.proposals[index].mask) == self.target.index
 
     @property
     def target_proposed(self) -> bool:
