@@ -1,4 +1,4 @@
-"""Benchmark: few-shot identification with 1, 2 and 4 memorised views, ArcFace+SVM vs baselines, by tier.
+"""Benchmark: few-shot identification with 1, 2 and 4 memorised views, ArcFace scorers vs a baseline, by tier.
 
 Episodes follow the paper's naming procedure (toolkit/matcher/evaluation.py):
 memorise the target from 1/2/4 views of a scene where it stands alone, then
@@ -10,6 +10,7 @@ or the same shape in a nearby body colour, under one nuisance in turn: none,
 the target partly occluded, a view that was not memorised, another lamp).
 Seeds are held out from training (>= EVAL_SEED_BASE). Methods run side by
 side on the same episodes: ArcFace + SVM (the paper's), ArcFace + cosine,
+both again with the table-relative colour term (toolkit/matcher/colour.py),
 frozen EfficientNet-Lite0 + cosine (training-free baseline). Accuracies come
 with n, k and a 95% Wilson interval (toolkit/evaluate/statistics.py), per
 tier, and per case of the hard tier.
@@ -20,7 +21,7 @@ and writes them into the checkpoint's JSON.
 
 Run:  .venv/bin/python -m bench.bench_matcher --episodes 120 --hard-episodes 120
       .venv/bin/python -m bench.bench_matcher --episodes 0 --hard-episodes 120 --seed-base 970000000 \
-          --no-baseline --name matcher_hard_seed970M   (the hard tier on seeds of its own)
+          --no-baseline --name matcher_hard_colour_seed970M   (the hard tier on seeds of its own)
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import numpy as np
 from bench.machine import write_result
 from toolkit.evaluate.statistics import Rate
 from toolkit.matcher.checkpoint import load_embedder, shipped_checkpoint_dir, write_match_defaults
+from toolkit.matcher.colour import scene_signatures
 from toolkit.matcher.dataset import EVAL_SEED_BASE
 from toolkit.matcher.embedders import EfficientNetEmbedder, Embedder
 from toolkit.matcher.evaluation import TIERS, Episode, QueryView, build_episode, build_hard_episode
@@ -61,13 +63,16 @@ def evaluate(method: str, embedder: Embedder, config: MatchConfig, episodes: lis
         # Embed each crop once; the view counts reuse the embeddings (only the timed query re-embeds).
         memory_emb = embedder.embed(list(ep.memory_crops))
         query_emb, absent_emb = embedder.embed(list(ep.query.crops)), embedder.embed(list(ep.absent.crops))
+        query_col, absent_col = scene_signatures(ep.query.crops), scene_signatures(ep.absent.crops)
         for k in VIEW_COUNTS:
             with ObjectMemory(":memory:") as memory:
                 for crop, emb in zip(ep.memory_crops[:k], memory_emb[:k], strict=True):
                     memory.add_view(NAME, crop, embedding=emb, model_id=embedder.model_id)
                 matcher = FewShotMatcher(embedder, memory, config=config)
-                present = matcher.match_embeddings(NAME, query_emb, [p.box_xyxy for p in ep.query.proposals])
-                absent = matcher.match_embeddings(NAME, absent_emb, [p.box_xyxy for p in ep.absent.proposals])
+                present = matcher.match_embeddings(NAME, query_emb, [p.box_xyxy for p in ep.query.proposals],
+                                                   colours=query_col)
+                absent = matcher.match_embeddings(NAME, absent_emb, [p.box_xyxy for p in ep.absent.proposals],
+                                                  colours=absent_col)
                 wall_ms = cpu_ms = float("nan")
                 if k == VIEW_COUNTS[-1]:
                     timed, wall_ms, cpu_ms = timed_find(matcher, ep.query)
@@ -165,6 +170,8 @@ def main() -> None:
     methods: list[tuple[str, Embedder, MatchConfig]] = [
         ("arcface+svm", arcface, MatchConfig(scorer="svm", **defaults)),
         ("arcface+cosine", arcface, MatchConfig(scorer="cosine", **defaults)),
+        ("arcface+svm+colour", arcface, MatchConfig(scorer="svm+colour", **defaults)),
+        ("arcface+cosine+colour", arcface, MatchConfig(scorer="cosine+colour", **defaults)),
     ]
     if not args.no_baseline:
         methods.append(("efficientnet-lite0+cosine", EfficientNetEmbedder(), MatchConfig(scorer="cosine")))
@@ -186,7 +193,7 @@ def main() -> None:
         "seed_base": args.seed_base,
         "episodes_requested": {"easy": args.episodes, "hard": hard_requested},
         "episodes": {tier: sum(e.tier == tier for e in episodes) for tier in TIERS},
-        "target": "hard tier, ArcFace+SVM, 4 views: >= 95%",
+        "target": "hard tier, 4 views: >= 95%",
         "render_s": round(render_s, 1),
         "torch_threads": args.threads,
         "match_defaults": defaults,

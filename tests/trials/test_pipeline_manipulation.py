@@ -14,8 +14,8 @@ def test_the_pipeline_offers_the_matchers_scorers() -> None:
     assert MATCH_SCORERS == SCORERS
 
 
-def test_match_scorer_defaults_to_the_papers_svm_and_takes_cosine() -> None:
-    assert parse_pipeline("", source="t.toml").manipulation.match_scorer == "svm"
+def test_match_scorer_defaults_to_cosine_with_colour_and_takes_the_papers_svm() -> None:
+    assert parse_pipeline("", source="t.toml").manipulation.match_scorer == "cosine+colour"
     chosen = parse_pipeline('[manipulation]\nmatch_scorer = "cosine"\n', source="t.toml")
     assert chosen.manipulation.match_scorer == "cosine"
 
@@ -23,7 +23,8 @@ def test_match_scorer_defaults_to_the_papers_svm_and_takes_cosine() -> None:
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ('[manipulation]\nmatch_scorer = "knn"\n', r"match_scorer must be one of svm, cosine, got 'knn'"),
+        ('[manipulation]\nmatch_scorer = "knn"\n',
+         r"match_scorer must be one of svm, cosine, svm\+colour, cosine\+colour, got 'knn'"),
         ('[manipulation]\nmatch_rule = "first"\n', r"match_rule must be one of most_matched, threshold"),
     ],
 )

@@ -199,7 +199,7 @@ def test_an_ablation_evaluates_each_variant_into_one_table(run_copy: Path) -> No
     ])
     assert result.exit_code == 0, result.output
     table = json.loads((out / "ablation.json").read_text(encoding="utf-8"))
-    assert [r["variant"] for r in table["rows"]] == ["ArcFace + SVM", "frozen EfficientNet-Lite0"]
+    assert [r["variant"] for r in table["rows"]] == ["ArcFace checkpoint", "frozen EfficientNet-Lite0"]
     assert all(r["condition"] == "with_naming" for r in table["rows"])
     assert table["rows"][1]["paired_vs_first"]["n"] == 1  # the one manipulation, paired across variants
     for variant in table["variants"]:
@@ -223,7 +223,7 @@ def test_the_matchers_scorer_follows_the_run_unless_chosen(run_copy: Path) -> No
     config = _config()
     models = ["--imdetr", config.imdetr_dir, "--matcher", config.matcher_dir, "--workers", "1",
               "--no-progress"]
-    for scorer, expected in ((None, "svm"), ("cosine", "cosine")):
+    for scorer, expected in ((None, "cosine+colour"), ("svm", "svm")):
         out = run_copy / f"eval-{expected}"
         chosen = [] if scorer is None else ["--scorer", scorer]
         result = CliRunner().invoke(app, ["evaluate", str(run_copy), "--out", str(out), *models, *chosen])
@@ -231,4 +231,17 @@ def test_the_matchers_scorer_follows_the_run_unless_chosen(run_copy: Path) -> No
         scored = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["scored"]
         assert scored["match_scorer"] == expected
     refused = CliRunner().invoke(app, ["evaluate", str(run_copy), *models, "--scorer", "knn"])
-    assert refused.exit_code == 1 and "--scorer must be one of svm, cosine, got 'knn'" in refused.output
+    assert refused.exit_code == 1
+    assert "--scorer must be one of svm, cosine, svm+colour, cosine+colour, got 'knn'" in refused.output
+
+
+def test_a_run_recorded_before_the_scorer_setting_replays_with_the_svm(tmp_path: Path) -> None:
+    from toolkit.evaluate.commands import _recorded_manipulation
+
+    committed = Path(__file__).resolve().parents[2] / "reports" / "ci_run"
+    assert "match_scorer" not in json.loads((committed / "run.json").read_text())["pipeline"]["manipulation"]
+    assert _recorded_manipulation(committed).match_scorer == "svm"  # the only scorer when it was recorded
+    imported = tmp_path / "imported"
+    imported.mkdir()
+    (imported / "run.json").write_text(json.dumps({"pipeline": {}, "provenance": {}}))
+    assert _recorded_manipulation(imported).match_scorer == "cosine+colour"  # nothing of ours decided

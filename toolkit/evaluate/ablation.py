@@ -1,9 +1,10 @@
 """Ablations: one recorded run replayed under several variants of what is scored, in one table.
 
     nametk evaluate RUN --ablation views        memorised views per name: 4, 2, 1
-    nametk evaluate RUN --ablation matcher      ArcFace + SVM (the checkpoint) vs frozen EfficientNet-Lite0
+    nametk evaluate RUN --ablation matcher      the ArcFace checkpoint vs frozen EfficientNet-Lite0
     nametk evaluate RUN --ablation scorer       the matcher's scoring: the paper's SVM per candidate vs
-                                                the highest cosine similarity to a memorised view
+                                                the highest cosine similarity to a memorised view,
+                                                each also with the table-relative colour term
     nametk evaluate RUN --ablation match_rule   the paper's most matched candidate vs "not found" below
                                                 the matcher's threshold
     nametk evaluate RUN --ablation grammar      I-MDETR's phrase grammar on vs off
@@ -63,13 +64,15 @@ def variants(ablation: str, base: ReplayConfig, against: Path | None = None) -> 
     if ablation == "matcher":
         frozen = replace(base, matcher_dir=BASELINE_MATCHER)
         return [
-            Variant("ArcFace + SVM", base, ("with_naming",)),
+            Variant("ArcFace checkpoint", base, ("with_naming",)),
             Variant("frozen EfficientNet-Lite0", frozen, ("with_naming",)),
         ]
     if ablation == "scorer":
         return [
-            Variant("ArcFace + SVM", replace(base, match_scorer="svm"), ("with_naming",)),
-            Variant("ArcFace + cosine", replace(base, match_scorer="cosine"), ("with_naming",)),
+            Variant(label, replace(base, match_scorer=scorer), ("with_naming",))
+            for label, scorer in (("ArcFace + SVM", "svm"), ("ArcFace + cosine", "cosine"),
+                                  ("ArcFace + SVM + colour", "svm+colour"),
+                                  ("ArcFace + cosine + colour", "cosine+colour"))
         ]
     if ablation == "match_rule":
         return [

@@ -27,7 +27,8 @@ def evaluate(
     ] = None,
     scorer: Annotated[
         str | None,
-        typer.Option(help="the matcher's scoring, svm (the paper's) or cosine (default: the run's pipeline)"),
+        typer.Option(help="the matcher's scoring: svm (the paper's), cosine, svm+colour or cosine+colour "
+                          "(default: the run's pipeline)"),
     ] = None,
     resim: Annotated[
         bool, typer.Option(help="re-simulate trials whose new targets differ from the recorded")
@@ -144,7 +145,12 @@ def _recorded_manipulation(run_dir: Path) -> Manipulation:
 
     path = run_dir / RUN_FILE
     recorded = json.loads(path.read_text(encoding="utf-8")).get("pipeline", {}) if path.is_file() else {}
-    return record_from_table(Manipulation, recorded.get("manipulation", {}), where=f"{path} [manipulation]")
+    table = recorded.get("manipulation")
+    if table is None:  # an imported run: no trial of ours decided anything
+        return Manipulation()
+    if "match_scorer" not in table:  # recorded before the setting existed, when the SVM was the only scorer
+        table = {**table, "match_scorer": "svm"}
+    return record_from_table(Manipulation, table, where=f"{path} [manipulation]")
 
 
 def _run_checkpoints(run_dir: Path) -> dict[str, str]:

@@ -82,7 +82,7 @@ def load_matcher(
     checkpoint_dir: Path | None = None,
     *,
     memory: ObjectMemory | None = None,
-    scorer: str = "svm",
+    scorer: str = "cosine+colour",
 ) -> FewShotMatcher:
     """A FewShotMatcher on a checkpoint's embedder (default: the shipped checkpoint).
 

@@ -10,9 +10,25 @@ its own training set keeps the true object from being taught as a negative.
 The `cosine` scorer (the training-free baseline's) scores a candidate by its
 highest cosine similarity to a memorised view.
 
-A result is "found" when the best score reaches `threshold` and its cosine
-similarity reaches `cosine_threshold` (the latter rejects scenes without the
-object, where the SVM ranks only strangers).
+The `+colour` scorers (`svm+colour`, `cosine+colour`) subtract from each
+score `colour_weight` times the candidate's distance to the nearest
+memorised view in table-relative colour (colour.py): the colour left visible
+when the object is partly hidden, with the lamp divided out. That is what
+tells the named object from a twin of its shape in a nearby colour, which a
+64x64 crop's embedding blurs. The weights (COLOUR_WEIGHTS, in each scorer's
+units) are the middle of the range that gave the same accuracy on the hard
+tier's development seeds (950M and 940M, bench_matcher), not its best point.
+`cosine+colour` is the default: the best on the hard tier's held-out seeds
+and no worse on the paper protocol's trials (the matcher's model card); the
+paper's SVM is `scorer="svm"`.
+
+A result is "found" when the best candidate's embedding score (the SVM's or
+the cosine's, before any colour term) reaches `threshold` (SVM) or
+`cosine_threshold` (cosine) and its cosine similarity reaches
+`cosine_threshold` (the latter rejects scenes without the object, where the
+SVM ranks only strangers). The colour term only chooses among the
+candidates, so the thresholds calibrated for the embedding hold for all four
+scorers.
 """
 
 from __future__ import annotations
@@ -26,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from toolkit.errors import MatcherError
+from toolkit.matcher.colour import colour_distance, scene_signatures, view_signatures
 from toolkit.matcher.memory import MemorisedView, ObjectMemory
 from toolkit.perception.crops import ObjectCrop, crop_object
 from toolkit.perception.proposals import Proposal
@@ -36,24 +53,41 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-SCORERS = ("svm", "cosine")
+SCORERS = ("svm", "cosine", "svm+colour", "cosine+colour")
+COLOUR_WEIGHTS = {"svm": 2.0, "cosine": 0.8}
 MAX_OTHER_NEGATIVES = 32
 
 
 @dataclass(frozen=True)
 class MatchConfig:
-    """scorer: svm | cosine; svm_c: LinearSVC C; thresholds for "found" (see module docstring)."""
+    """scorer: one of SCORERS; svm_c: LinearSVC C; thresholds for "found" (see module docstring);
+    colour_weight: the `+colour` scorers' weight (None: COLOUR_WEIGHTS of the base scorer)."""
 
-    scorer: str = "svm"
+    scorer: str = "cosine+colour"
     svm_c: float = 1.0
     threshold: float = -0.2
     cosine_threshold: float = 0.5
+    colour_weight: float | None = None
 
     def __post_init__(self) -> None:
         if self.scorer not in SCORERS:
             raise MatcherError(f"unknown scorer {self.scorer!r}; choose one of {', '.join(SCORERS)}")
         if self.svm_c <= 0:
             raise MatcherError(f"svm_c must be > 0, got {self.svm_c}")
+        if self.colour_weight is not None and self.colour_weight < 0:
+            raise MatcherError(f"colour_weight must be >= 0, got {self.colour_weight}")
+
+    @property
+    def base(self) -> str:
+        """The embedding scorer: svm or cosine."""
+        return self.scorer.split("+")[0]
+
+    @property
+    def colour(self) -> float:
+        """The weight of the colour distance in the score (0 for the scorers without colour)."""
+        if not self.scorer.endswith("+colour"):
+            return 0.0
+        return COLOUR_WEIGHTS[self.base] if self.colour_weight is None else self.colour_weight
 
 
 @dataclass(frozen=True)
@@ -124,8 +158,9 @@ class FewShotMatcher:
         if not crops:
             return self.match_embeddings(name, np.zeros((0, positives.shape[1]), np.float32), [],
                                          positives=positives)
+        colours = scene_signatures(crops) if self.config.colour else None
         return self.match_embeddings(name, self.embedder.embed(crops), [c.box_xyxy for c in crops],
-                                     positives=positives)
+                                     positives=positives, colours=colours)
 
     def match_embeddings(
         self,
@@ -134,27 +169,42 @@ class FewShotMatcher:
         boxes: Sequence[tuple[float, float, float, float]],
         *,
         positives: np.ndarray | None = None,
+        colours: np.ndarray | None = None,
     ) -> MatchResult:
-        """`find` on candidates already embedded by this matcher's embedder: (N, D) rows, N boxes."""
+        """`find` on candidates already embedded by this matcher's embedder: (N, D) rows, N boxes.
+
+        The `+colour` scorers also need `colours`: the candidates' `colour.scene_signatures` (N, 3).
+        """
         if positives is None:
             positives = self._embeddings(name)
         if len(candidates) == 0:
             return MatchResult(name=name, found=False, index=None, box_xyxy=None, score=float("-inf"),
                                margin=0.0, scores=(), similarity=float("-inf"))
-        scores = self._scores(name, positives, candidates)
+        embedding_scores = self._scores(name, positives, candidates)
+        scores = embedding_scores - self._colour_term(name, colours, len(candidates))
         similarity = (candidates @ positives.T).max(axis=1)
         order = np.argsort(-scores, kind="stable")
         best = int(order[0])
         margin = float(scores[best] - scores[order[1]]) if len(order) > 1 else float("inf")
-        threshold = self.config.threshold if self.config.scorer == "svm" else self.config.cosine_threshold
-        found = bool(scores[best] >= threshold and similarity[best] >= self.config.cosine_threshold)
+        threshold = self.config.threshold if self.config.base == "svm" else self.config.cosine_threshold
+        found = bool(embedding_scores[best] >= threshold and similarity[best] >= self.config.cosine_threshold)
         return MatchResult(name=name, found=found, index=best, box_xyxy=boxes[best] if found else None,
                            score=float(scores[best]), margin=margin,
                            scores=tuple(float(s) for s in scores), similarity=float(similarity[best]))
 
+    def _colour_term(self, name: str, colours: np.ndarray | None, n: int) -> np.ndarray | float:
+        """What the `+colour` scorers subtract: the weight times each candidate's colour distance."""
+        if not self.config.colour:
+            return 0.0
+        if colours is None or len(colours) != n:
+            raise MatcherError(f"scorer {self.config.scorer!r} needs one colour signature per candidate")
+        views = view_signatures([v.crop for v in self.memory.views(name)])
+        term: np.ndarray = self.config.colour * colour_distance(colours, views)
+        return term
+
     def _scores(self, name: str, positives: np.ndarray, candidates: np.ndarray) -> np.ndarray:
         cosine = (candidates @ positives.T).max(axis=1)
-        if self.config.scorer == "cosine":
+        if self.config.base == "cosine":
             return np.asarray(cosine, dtype=np.float64)
         others = self._other_embeddings(name, positives.shape[1])
         out = np.empty(len(candidates))

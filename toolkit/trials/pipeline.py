@@ -13,8 +13,12 @@ A pipeline file is TOML with these tables (every key optional unless said;
     [naming]        views = 4                        views memorised per named object (1-4)
     [manipulation]  match_rule = "most_matched"      the paper's rule: the best candidate
                                 | "threshold"        stop with "not found" below the matcher's threshold
-                    match_scorer = "svm"             the paper's: an SVM per candidate (matching.py)
-                                | "cosine"           the highest cosine similarity to a memorised view
+                    match_scorer = "cosine+colour"   the highest cosine similarity to a memorised
+                                                     view, less the distance in table-relative colour
+                                                     (matcher/colour.py): the best on look-alikes
+                                | "svm"              the paper's: an SVM per candidate (matching.py);
+                                                     the paper's protocol files pin it
+                                | "cosine" | "svm+colour"
                     pick_attempts = 2
     [recording]     enabled = true, execution_hz = 5.0, execution_width = 320,
                     execution_height = 240, jpeg_quality = 90
@@ -42,7 +46,8 @@ from toolkit.tables import record_from_table
 
 CONDITIONS = ("without_naming", "with_naming")
 MATCH_RULES = ("most_matched", "threshold")
-MATCH_SCORERS = ("svm", "cosine")  # as toolkit.matcher.matching.SCORERS (tested), without importing numpy
+# As toolkit.matcher.matching.SCORERS (tested), without importing numpy.
+MATCH_SCORERS = ("svm", "cosine", "svm+colour", "cosine+colour")
 SHIPPED = "shipped"
 
 
@@ -94,7 +99,7 @@ class Naming:
 @dataclass(frozen=True)
 class Manipulation:
     match_rule: str = "most_matched"
-    match_scorer: str = "svm"
+    match_scorer: str = "cosine+colour"
     pick_attempts: int = 2
 
     def __post_init__(self) -> None:
