@@ -66,6 +66,21 @@ def test_the_colour_scorers_need_the_candidates_colours() -> None:
         MatchConfig(scorer="svm+colour", colour_weight=-1.0)
 
 
+def test_a_new_view_of_the_name_changes_its_colour_at_once() -> None:
+    # The matcher keeps each set of views' signatures; a view that replaces another must not be
+    # answered with the signatures of the set it replaced.
+    candidates = np.ones((2, 4), np.float32) / 2
+    colours = scene_signatures([object_crop(c) for c in (ORANGE_MUG, RED_MUG)])
+    with ObjectMemory(":memory:", max_views=1) as memory:
+        matcher = FewShotMatcher(_FixedEmbedder(), memory, config=MatchConfig(scorer="cosine+colour"))
+        answers = []
+        for memorised in (RED_MUG, ORANGE_MUG, RED_MUG):
+            memory.add_view("Mug", object_crop(memorised), embedding=candidates[0], model_id="m")
+            result = matcher.match_embeddings("Mug", candidates, [(0, 0, 1, 1)] * 2, colours=colours)
+            answers.append(result.index)
+    assert answers == [1, 0, 1]
+
+
 def test_under_a_lamp_the_colour_term_finds_the_target_its_twin_hid(catalog: Catalog) -> None:
     # Hard episode 79 (the benchmark's seeds): a marker pen memorised under the usual light, queried
     # under a home lamp beside a pen of its shape with a body of a nearby colour. The shipped
@@ -89,7 +104,7 @@ def test_under_a_lamp_the_colour_term_finds_the_target_its_twin_hid(catalog: Cat
 
 
 class _FixedEmbedder:
-    """Only its model_id is read: every embedding in the test above is given."""
+    """Only its model_id is read: these tests give every embedding."""
 
     model_id = "m"
 

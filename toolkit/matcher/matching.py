@@ -118,6 +118,7 @@ class FewShotMatcher:
     def __init__(self, embedder: Embedder, memory: ObjectMemory, *,
                  config: MatchConfig = MatchConfig()) -> None:
         self.embedder, self.memory, self.config = embedder, memory, config
+        self._signatures: dict[tuple[int, ...], np.ndarray] = {}
 
     def memorise(
         self,
@@ -153,14 +154,12 @@ class FewShotMatcher:
 
         MatcherError if `name` is not in the memory or a proposal's crop is empty.
         """
-        positives = self._embeddings(name)
         crops = [_crop(rgb, depth_m, p, intrinsics) for p in _as_list(proposals)]
         if not crops:
-            return self.match_embeddings(name, np.zeros((0, positives.shape[1]), np.float32), [],
-                                         positives=positives)
+            return self.match_embeddings(name, np.zeros((0, 1), np.float32), [])
         colours = scene_signatures(crops) if self.config.colour else None
         return self.match_embeddings(name, self.embedder.embed(crops), [c.box_xyxy for c in crops],
-                                     positives=positives, colours=colours)
+                                     colours=colours)
 
     def match_embeddings(
         self,
@@ -168,20 +167,19 @@ class FewShotMatcher:
         candidates: np.ndarray,
         boxes: Sequence[tuple[float, float, float, float]],
         *,
-        positives: np.ndarray | None = None,
         colours: np.ndarray | None = None,
     ) -> MatchResult:
         """`find` on candidates already embedded by this matcher's embedder: (N, D) rows, N boxes.
 
         The `+colour` scorers also need `colours`: the candidates' `colour.scene_signatures` (N, 3).
         """
-        if positives is None:
-            positives = self._embeddings(name)
+        views = self._views(name)
         if len(candidates) == 0:
             return MatchResult(name=name, found=False, index=None, box_xyxy=None, score=float("-inf"),
                                margin=0.0, scores=(), similarity=float("-inf"))
+        positives = _embeddings_of(views)
         embedding_scores = self._scores(name, positives, candidates)
-        scores = embedding_scores - self._colour_term(name, colours, len(candidates))
+        scores = embedding_scores - self._colour_term(views, colours, len(candidates))
         similarity = (candidates @ positives.T).max(axis=1)
         order = np.argsort(-scores, kind="stable")
         best = int(order[0])
@@ -192,15 +190,22 @@ class FewShotMatcher:
                            score=float(scores[best]), margin=margin,
                            scores=tuple(float(s) for s in scores), similarity=float(similarity[best]))
 
-    def _colour_term(self, name: str, colours: np.ndarray | None, n: int) -> np.ndarray | float:
+    def _colour_term(self, views: Sequence[MemorisedView], colours: np.ndarray | None,
+                     n: int) -> np.ndarray | float:
         """What the `+colour` scorers subtract: the weight times each candidate's colour distance."""
         if not self.config.colour:
             return 0.0
         if colours is None or len(colours) != n:
             raise MatcherError(f"scorer {self.config.scorer!r} needs one colour signature per candidate")
-        views = view_signatures([v.crop for v in self.memory.views(name)])
-        term: np.ndarray = self.config.colour * colour_distance(colours, views)
+        term: np.ndarray = self.config.colour * colour_distance(colours, self._view_signatures(views))
         return term
+
+    def _view_signatures(self, views: Sequence[MemorisedView]) -> np.ndarray:
+        """The views' colour signatures, each made once: a stored view's crop never changes."""
+        key = tuple(v.view_id for v in views)
+        if key not in self._signatures:
+            self._signatures[key] = view_signatures([v.crop for v in views])
+        return self._signatures[key]
 
     def _scores(self, name: str, positives: np.ndarray, candidates: np.ndarray) -> np.ndarray:
         cosine = (candidates @ positives.T).max(axis=1)
@@ -217,20 +222,20 @@ class FewShotMatcher:
             out[i] = _svm_score(positives, negatives, candidates[i], c=self.config.svm_c)
         return out
 
-    def _embeddings(self, name: str) -> np.ndarray:
-        """Memorised embeddings of `name` (V, D), re-embedding views made by another model."""
+    def _views(self, name: str) -> list[MemorisedView]:
+        """The memorised views of `name`, re-embedding those made by another model."""
         views = self.memory.views(name)
         stale = [v for v in views if v.embedding is None or v.model_id != self.embedder.model_id]
         if stale:
             fresh = self.embedder.embed([v.crop for v in stale])
             self.memory.set_embeddings([v.view_id for v in stale], fresh, model_id=self.embedder.model_id)
             views = self.memory.views(name)
-        return np.stack([np.asarray(v.embedding, dtype=np.float32) for v in views])
+        return views
 
     def _other_embeddings(self, name: str, dim: int) -> np.ndarray:
         """Views of the other named objects (at most MAX_OTHER_NEGATIVES), as extra negatives."""
         same = _SameName(name)
-        rows = [self._embeddings(n) for n in self.memory.names() if n not in same]
+        rows = [_embeddings_of(self._views(n)) for n in self.memory.names() if n not in same]
         if not rows:
             return np.zeros((0, dim), np.float32)
         return np.concatenate(rows)[:MAX_OTHER_NEGATIVES]
@@ -246,6 +251,10 @@ class _SameName:
 
     def __contains__(self, other: object) -> bool:
         return isinstance(other, str) and self._norm(other) == self._key
+
+
+def _embeddings_of(views: Sequence[MemorisedView]) -> np.ndarray:
+    return np.stack([np.asarray(v.embedding, dtype=np.float32) for v in views])
 
 
 def _svm_score(positives: np.ndarray, negatives: np.ndarray, query: np.ndarray, *, c: float) -> float:
