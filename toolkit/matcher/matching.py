@@ -154,12 +154,12 @@ class FewShotMatcher:
 
         MatcherError if `name` is not in the memory or a proposal's crop is empty.
         """
+        views = self._views(name)  # first: an unknown name costs no embedding
         crops = [_crop(rgb, depth_m, p, intrinsics) for p in _as_list(proposals)]
         if not crops:
-            return self.match_embeddings(name, np.zeros((0, 1), np.float32), [])
+            return self._match(name, views, np.zeros((0, 1), np.float32), [], None)
         colours = scene_signatures(crops) if self.config.colour else None
-        return self.match_embeddings(name, self.embedder.embed(crops), [c.box_xyxy for c in crops],
-                                     colours=colours)
+        return self._match(name, views, self.embedder.embed(crops), [c.box_xyxy for c in crops], colours)
 
     def match_embeddings(
         self,
@@ -173,7 +173,10 @@ class FewShotMatcher:
 
         The `+colour` scorers also need `colours`: the candidates' `colour.scene_signatures` (N, 3).
         """
-        views = self._views(name)
+        return self._match(name, self._views(name), candidates, boxes, colours)
+
+    def _match(self, name: str, views: Sequence[MemorisedView], candidates: np.ndarray,
+               boxes: Sequence[tuple[float, float, float, float]], colours: np.ndarray | None) -> MatchResult:
         if len(candidates) == 0:
             return MatchResult(name=name, found=False, index=None, box_xyxy=None, score=float("-inf"),
                                margin=0.0, scores=(), similarity=float("-inf"))
